@@ -1,0 +1,1 @@
+"""kafsim orchestrator: co-simulation master, quantisation stage, recording and the CLI."""

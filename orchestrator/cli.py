@@ -1,0 +1,59 @@
+"""The ``kafsim`` command line.
+
+Each subcommand lives in its own module under :mod:`orchestrator.commands` and exposes
+``register(subparsers)``, which adds its parser and sets ``func(args) -> int`` (the exit status).
+Bad input raises :class:`orchestrator.errors.InputError`: one line on stderr, exit status 2.
+"""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import sys
+
+from orchestrator.errors import KafsimError
+
+__all__ = ["main", "COMMAND_MODULES"]
+
+#: subcommand modules, in the order ``kafsim --help`` lists them
+COMMAND_MODULES = [
+    "orchestrator.commands.torques",
+    "orchestrator.commands.optimize_axis",
+]
+
+
+def build_parser() -> argparse.ArgumentParser:
+    parser = argparse.ArgumentParser(
+        prog="kafsim",
+        description="Co-simulation and HIL toolkit for the 4-DOF knee and ankle-foot "
+                    "rehabilitation robot (Alipour et al.).")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    for name in COMMAND_MODULES:
+        try:
+            module = importlib.import_module(name)
+        except ModuleNotFoundError as exc:  # a command still being written
+            if exc.name == name:
+                continue
+            raise
+        module.register(sub)
+    return parser
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    if not getattr(args, "func", None):
+        parser.print_help()
+        return 2
+    try:
+        return int(args.func(args) or 0)
+    except KafsimError as exc:
+        print(f"kafsim {args.command}: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print(f"kafsim {args.command}: interrupted", file=sys.stderr)
+        return 130
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

@@ -1,0 +1,79 @@
+"""User-facing output helpers: atomic file writes, tables, figures, progress bars.
+
+Files are written to a temporary sibling and renamed, so a failed run leaves nothing
+half-written.
+"""
+
+from __future__ import annotations
+
+import os
+import sys
+import tempfile
+from contextlib import contextmanager
+from pathlib import Path
+
+__all__ = ["atomic_write_text", "atomic_path", "print_table", "save_figure", "progress"]
+
+
+@contextmanager
+def atomic_path(path: str | Path):
+    """Yield a temporary path next to ``path``; rename it to ``path`` if the block succeeds."""
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=f".{path.name}.", dir=path.parent)
+    os.close(fd)
+    try:
+        yield Path(tmp)
+        os.replace(tmp, path)
+    except BaseException:
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
+
+
+def atomic_write_text(path: str | Path, text: str) -> None:
+    with atomic_path(path) as tmp:
+        tmp.write_text(text)
+
+
+def print_table(title: str, header: list[str], rows: list[list[str]], file=None) -> None:
+    """Print a table with rich (plain text when not a terminal)."""
+    from rich.console import Console
+    from rich.table import Table
+
+    table = Table(title=title)
+    for h in header:
+        table.add_column(h, justify="right" if h != header[0] else "left")
+    for r in rows:
+        table.add_row(*[str(c) for c in r])
+    Console(file=file or sys.stdout, width=max(100, len(title) + 4)).print(table)
+
+
+def save_figure(path: str | Path, draw, size=(10, 7)) -> None:
+    """Draw with ``draw(fig)`` and save a PNG atomically."""
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig = plt.figure(figsize=size, layout="constrained")
+    try:
+        draw(fig)
+        with atomic_path(path) as tmp:
+            fig.savefig(tmp, format="png", dpi=110)
+    finally:
+        plt.close(fig)
+
+
+@contextmanager
+def progress(description: str, total: float, quiet: bool = False):
+    """A rich progress bar on stderr; yields ``advance(n)``. Silent when quiet or not a terminal."""
+    if quiet or not sys.stderr.isatty():
+        yield lambda n=1: None
+        return
+    from rich.progress import BarColumn, Progress, TimeElapsedColumn, TimeRemainingColumn
+
+    with Progress("[progress.description]{task.description}", BarColumn(),
+                  "[progress.percentage]{task.percentage:>3.0f}%", TimeElapsedColumn(),
+                  TimeRemainingColumn(), transient=True) as bar:
+        task = bar.add_task(description, total=total)
+        yield lambda n=1: bar.advance(task, n)
