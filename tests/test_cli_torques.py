@@ -1,0 +1,66 @@
+"""Issue 2: ``kafsim torques`` end to end."""
+
+from __future__ import annotations
+
+import csv
+
+import pytest
+
+from tests.cli_helpers import assert_clean_input_error, kafsim
+
+
+def test_torques_writes_csv_table_and_plot(tmp_path):
+    out, png = tmp_path / "torques.csv", tmp_path / "torques.png"
+    proc = kafsim("torques", "--subject", 2, "--trajectory", "sine", "--rate", 100, "--out", out, "--plot", png)
+    assert proc.returncode == 0, proc.stderr
+    rows = list(csv.reader(out.open()))
+    assert rows[0] == ["t", "theta", "phi", "alpha", "psi", "T_theta", "T_phi", "T_alpha", "T_psi"]
+    assert len(rows) == 1 + 1501                       # one 15 s period at 100 Hz, both ends
+    first, last = rows[1], rows[-1]
+    assert float(first[0]) == 0.0 and float(last[0]) == pytest.approx(15.0)
+    assert float(first[2]) == pytest.approx(15.0)       # phi = 15 cos(0) deg
+    assert float(rows[751][1]) == pytest.approx(90.0)   # theta = 45 (1 - cos(pi)) deg at 7.5 s
+    peak = max(abs(float(r[5])) for r in rows[1:])
+    assert peak == pytest.approx(29.0, rel=0.03)
+    assert "T_theta" in proc.stdout and f"{peak:.2f}" in proc.stdout
+    assert png.stat().st_size > 10000 and png.read_bytes()[:4] == b"\x89PNG"
+
+
+def test_param_file_overrides_stiffness(tmp_path):
+    params = tmp_path / "p.toml"
+    params.write_text("k_theta = 0.0\n[stiffness_scale]\nphi = 2.0\n")
+    out = tmp_path / "t.csv"
+    proc = kafsim("torques", "--params", params, "--out", out)
+    assert proc.returncode == 0, proc.stderr
+    peak = max(abs(float(r.split(",")[5])) for r in out.read_text().splitlines()[1:])
+    # without the knee spring (3.58 N m/rad x pi/2 rad = 5.6 N m) the peak drops accordingly
+    assert peak == pytest.approx(29.34 - 3.58 * 3.14159 / 2, abs=0.3)
+
+
+@pytest.mark.parametrize("args,words", [
+    (["--subject", "7"], ["subject", "7", "1, 2, 3"]),
+    (["--mass", "0"], ["mass", "0", "> 0"]),
+    (["--mass", "-5"], ["mass", "-5"]),
+    (["--height", "-1"], ["height", "-1"]),
+    (["--height", "nan"], ["height", "nan", "finite"]),
+    (["--mass", "nan"], ["mass", "nan"]),
+    (["--height", "2.5"], ["height", "2.5", "1.9"]),
+    (["--rate", "0"], ["rate", "0"]),
+    (["--params", "/no/such/file.toml"], ["params", "/no/such/file.toml"]),
+])
+def test_bad_input_is_one_line_and_exit_2(tmp_path, args, words):
+    out = tmp_path / "t.csv"
+    proc = kafsim("torques", *args, "--out", out)
+    assert_clean_input_error(proc, *words)
+    assert not out.exists()                           # nothing half-written
+    assert list(tmp_path.iterdir()) == []
+
+
+def test_bad_param_file_names_the_key(tmp_path):
+    params = tmp_path / "p.toml"
+    params.write_text("[motor.theta]\nR = -2\n")
+    assert_clean_input_error(kafsim("torques", "--params", params), "motor.theta.R", "-2")
+    params.write_text("[motor.theta]\nRR = 1\n")
+    assert_clean_input_error(kafsim("torques", "--params", params), "motor.theta.RR", "unknown")
+    params.write_text("this is = not toml [")
+    assert_clean_input_error(kafsim("torques", "--params", params), "params", "TOML")

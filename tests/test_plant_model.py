@@ -1,0 +1,225 @@
+"""Issue 2: the plant model (paper sec. 4.1, eqs. 5-18, Table 1) -- physics checks."""
+
+from __future__ import annotations
+
+import math
+import warnings
+
+import numpy as np
+import pytest
+from scipy.integrate import solve_ivp
+from scipy.optimize import brentq
+
+from fmus.plant.model import PlantModel, SUBJECT_PRESETS, plant_parameters
+from fmus.plant.trajectories import sine_eq17
+from orchestrator.errors import InputError
+from tests.newton_euler import rigid_body_torques
+
+TABLE1 = np.array([
+    [5.072, 0.021, 0.008, -0.147, 780e-4, 1050e-4, 510e-4, 0, -160e-4, 30e-4],
+    [2.034, -0.038, -0.011, -0.297, 170e-4, 280e-4, 220e-4, -20e-4, -80e-4, -20e-4],
+    [0.958, -0.001, 0.045, -0.400, 120e-4, 40e-4, 190e-4, 0, 0, 0],
+    [1.666, 0, 0.067, -0.452, 170e-4, 20e-4, 160e-4, 0, 0, 0]])
+
+
+@pytest.fixture(scope="module")
+def full():
+    return PlantModel(plant_parameters(2, reduced=False))
+
+
+@pytest.fixture(scope="module")
+def reduced():
+    return PlantModel(plant_parameters(2, reduced=True))
+
+
+def test_subject_2_is_table_1_exactly(full):
+    rb = np.array(full.params.rb[:])
+    np.testing.assert_array_equal(rb[:40].reshape(4, 10), TABLE1)
+    assert rb[40] == pytest.approx(-0.246 * 1.7)  # ankle point B, Winter's shank length
+    assert rb[41] == 9.81
+
+
+@pytest.mark.parametrize("subject", [1, 3])
+def test_other_subjects_scale_the_human_parts_only(subject):
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        rb = np.array(plant_parameters(subject).rb[:])[:40].reshape(4, 10)
+    mass, height = SUBJECT_PRESETS[subject]
+    # robot-only bodies keep their mass; us-s and fp-f change by Winter's fractions of the mass change
+    assert rb[1, 0] == TABLE1[1, 0] and rb[2, 0] == TABLE1[2, 0]
+    assert rb[0, 0] - TABLE1[0, 0] == pytest.approx(0.0465 * (mass - 65.0))
+    assert rb[3, 0] - TABLE1[3, 0] == pytest.approx(0.0145 * (mass - 65.0))
+    # ls and ff follow the subject's ankle
+    assert rb[1, 3] - TABLE1[1, 3] == pytest.approx(-0.246 * (height - 1.7))
+    for body in rb:   # every combined inertia stays positive definite
+        I = np.array([[body[4], -body[7], -body[8]], [-body[7], body[5], -body[9]], [-body[8], -body[9], body[6]]])
+        assert np.all(np.linalg.eigvalsh(I) > 0)
+
+
+def test_subject_1_warns_below_fit_range():
+    with pytest.warns(UserWarning, match="fit range"):
+        plant_parameters(1)
+
+
+def test_independent_newton_euler_agrees_at_random_states(full):
+    rng = np.random.default_rng(1234)
+    rb = np.array(full.params.rb[:])
+    worst = 0.0
+    for _ in range(50):
+        q = rng.uniform(-1.2, 1.2, 4)
+        qd = rng.uniform(-3, 3, 4)
+        qdd = rng.uniform(-10, 10, 4)
+        lagrange = full.mass_matrix(q) @ qdd + full.bias(q, qd)
+        newton_euler = rigid_body_torques(rb, q, qd, qdd)
+        worst = max(worst, np.abs(lagrange - newton_euler).max())
+    assert worst < 1e-6, worst
+
+
+def test_inverse_dynamics_adds_springs_and_knee_damper(full):
+    q, qd, qdd = np.array([0.3, 0.1, -0.2, 0.15]), np.array([0.5, 0, 0, 0]), np.zeros(4)
+    T = full.inverse_dynamics(q, qd, qdd)
+    rigid = full.mass_matrix(q) @ qdd + full.bias(q, qd)
+    springs = [3.58 * q[0] + 0.1 * qd[0]] + [full.spring_torque(j, q[i + 1]) for i, j in enumerate(("phi", "alpha", "psi"))]
+    np.testing.assert_allclose(T - rigid, springs, atol=1e-12)
+
+
+@pytest.mark.parametrize("joint,coeffs", [
+    ("alpha", (313.9, 203.2, 59.3, 13.8, 6.6)),     # eq. 5
+    ("phi", (3163.5, -554.7, -112.5, 7.3, 7.6)),    # eq. 6
+    ("psi", (5010.1, -1739.5, 402.1, -17.1, 11.2)),  # eq. 7
+])
+def test_stiffness_polynomials_reproduce_eqs_5_to_7(full, joint, coeffs):
+    for q in (-0.5, -0.2, 0.0, 0.1, 0.35):
+        expected = np.polyval(coeffs, q)
+        assert full.stiffness(joint, q) == pytest.approx(expected, rel=1e-14, abs=1e-14)
+        assert full.spring_torque(joint, q) == pytest.approx(expected * q, rel=1e-14, abs=1e-14)
+    assert full.stiffness("theta", 0.7) == 3.58
+    # spring energy is the integral of K(q) q (eq. 11)
+    q = 0.3
+    assert full.spring_energy(joint, q) == pytest.approx(
+        np.polyval(np.polyint(np.polymul(coeffs, [1, 0])), q), rel=1e-12)
+
+
+def _energy_run(model, x0, t_end=5.0, tpsi_work=False):
+    def f(t, y):
+        qdd, tpsi = model.forward_dynamics(y[:4], y[4:8], np.zeros(4))
+        return np.concatenate([y[4:8], qdd, [tpsi * y[7]]])
+    sol = solve_ivp(f, (0, t_end), np.concatenate([x0, [0.0]]), method="DOP853", rtol=1e-12, atol=1e-12,
+                    dense_output=False, t_eval=np.linspace(0, t_end, 501))
+    E = np.array([model.energy(y[:4], y[4:8]) for y in sol.y.T])
+    KE = np.array([model.energy(y[:4], y[4:8]) - model.energy(y[:4], np.zeros(4)) for y in sol.y.T])
+    return E, KE, sol.y[8]
+
+
+def test_energy_is_conserved_without_damping_and_input():
+    p = plant_parameters(2, reduced=False)
+    p.b_theta = 0.0
+    model = PlantModel(p)
+    E, KE, _ = _energy_run(model, np.array([0.6, 0.25, -0.3, 0.15, 0, 0, 0, 0]))
+    energy_range = KE.max() - KE.min()
+    assert energy_range > 0.1   # it really moves
+    assert np.abs(E - E[0]).max() < 1e-6 * energy_range
+
+
+def test_reduced_model_energy_balance_includes_the_work_of_T_psi():
+    """The paper's reduced model (sec. 4.2) is not conservative: T_psi does work on psi = c phi."""
+    p = plant_parameters(2, reduced=True)
+    p.b_theta = 0.0
+    model = PlantModel(p)
+    c = p.psi_coupling
+    E, KE, work = _energy_run(model, np.array([0.6, 0.25, -0.3, c * 0.25, 0, 0, 0, 0]))
+    assert np.abs(work).max() > 1e-3           # T_psi does real work ...
+    np.testing.assert_allclose(E - E[0], work, atol=1e-6 * (KE.max() - KE.min()))  # ... and balances
+
+
+def test_plant_integrator_conserves_energy_with_open_motor_leads():
+    """The FMU's fixed-step RK4 (1 ms, 4 sub-steps), motors open-circuited and frictionless."""
+    p = plant_parameters(2, reduced=False)
+    p.b_theta = 0.0
+    for j in range(3):
+        p.motor[j].tau_c = 0.0
+    model = PlantModel(p)
+    x = model.consistent_state([0.6, 0.25, -0.3, 0.15])
+    E = []
+    for _ in range(5000):
+        x = model.step(x, [0, 0, 0], 1e-3, 4, connected=(0, 0, 0))
+        E.append(model.energy(x[:4], x[4:8], with_motor_inertia=True))
+    E = np.array(E)
+    assert np.abs(E - E[0]).max() < 1e-6 * (E.max() - E.min() + 1.0)
+
+
+@pytest.mark.parametrize("reduced_model", [False, True])
+def test_inverse_forward_round_trip_reproduces_eq17(reduced_model):
+    model = PlantModel(plant_parameters(2, reduced=reduced_model))
+    c = model.params.psi_coupling if reduced_model else None
+    traj = lambda t: sine_eq17(t, psi_coupling=c)  # noqa: E731
+
+    def torques(t):
+        q, qd, qdd = traj(t)
+        return model.inverse_dynamics(q[0], qd[0], qdd[0])
+
+    def f(t, y):
+        qdd, _ = model.forward_dynamics(y[:4], y[4:], torques(t))
+        return np.concatenate([y[4:], qdd])
+    q0, qd0, _ = traj(0.0)
+    t_eval = np.linspace(0, 15, 151)
+    sol = solve_ivp(f, (0, 15), np.concatenate([q0[0], qd0[0]]), method="DOP853", rtol=1e-11, atol=1e-12,
+                    t_eval=t_eval)
+    q_ref = traj(t_eval)[0]
+    assert np.abs(sol.y[:4].T - q_ref).max() < 1e-6
+    if reduced_model:   # T_psi solved by the reduced model equals the inverse-dynamics T_psi
+        for k in (0, 40, 75, 120):
+            T = torques(t_eval[k])
+            _, tpsi = model.forward_dynamics(sol.y[:4, k], sol.y[4:, k], T)
+            assert tpsi == pytest.approx(T[3], abs=1e-5)
+
+
+def test_eq17_peak_knee_torque_matches_paper(full):
+    """Sec. 5.3: "the required theta-motor torque was about 29 Nm"."""
+    from orchestrator.commands.torques import compute_torques
+    t, q, T = compute_torques(subject=2, rate=100)
+    peak = np.abs(T[:, 0]).max()
+    assert abs(peak / 29.0 - 1) < 0.03, peak
+
+
+@pytest.mark.parametrize("j", [0, 1, 2])
+def test_motor_reaches_rated_speed_at_rated_torque(full, j):
+    """At its nominal voltage and rated output torque a gear motor runs at its rated speed."""
+    m = full.params.motor[j]
+    V = m.nominal_voltage
+
+    def output_torque_minus_rated(w_out):
+        current = (V - m.Kt * w_out) / m.R            # steady state: L di/dt = 0
+        return full.motor_joint_torque(j, current, w_out / m.N) / m.N - m.rated_torque
+    w = brentq(output_torque_minus_rated, 1e-6, V / m.Kt)
+    assert w == pytest.approx(m.rated_speed, rel=1e-9)
+    rpm = {0: 55.0, 1: 9.5, 2: 9.1}[j]
+    assert m.rated_speed == pytest.approx(rpm * 2 * math.pi / 60)
+    # and the same point reached dynamically by the plant's motor equation
+    x = np.array([0.0, 0.0])   # (speed at output, current)
+    J = 2 * m.J   # rotor + an equal load inertia: mechanical time constant 40 ms
+    dt = 1e-5
+    for _ in range(int(0.5 / dt)):
+        w_out, i = x
+        torque = full.motor_joint_torque(j, i, w_out / m.N) / m.N - m.rated_torque
+        x = x + dt * np.array([torque / J, (V - m.R * i - m.Kt * w_out) / m.L])
+    assert x[0] == pytest.approx(m.rated_speed, rel=1e-3)
+
+
+def test_driver_saturates_and_drops_voltage(full):
+    assert full.driver_voltage(1.0) == pytest.approx(12.0 - 1.8)
+    assert full.driver_voltage(2.5) == pytest.approx(12.0 - 1.8)
+    assert full.driver_voltage(-0.5) == pytest.approx(-0.5 * 10.2)
+    assert full.driver_voltage(0.3, supply_voltage=1.0) == 0.0
+
+
+@pytest.mark.parametrize("kwargs,field", [
+    (dict(subject=4), "subject"), (dict(mass=0.0), "mass"), (dict(mass=-1.0), "mass"),
+    (dict(height=-1.7), "height"), (dict(height=float("nan")), "height"), (dict(height=2.3), "height"),
+    (dict(overrides={"motor.theta.R": -1}), "motor.theta.R"),
+    (dict(overrides={"bogus": 1}), "bogus"),
+])
+def test_bad_parameters_name_the_field(kwargs, field):
+    with pytest.raises(InputError, match=field.replace(".", r"\.")) as exc:
+        plant_parameters(**kwargs)
+    assert exc.value.field == field
