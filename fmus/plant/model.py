@@ -25,7 +25,7 @@ from fmus.native import load_library
 from orchestrator.errors import InputError, check_range, check_int
 
 __all__ = [
-    "SRC_DIR", "PLANT_SOURCES", "JOINTS", "MOTOR_JOINTS", "SUBJECT_PRESETS", "FIT_RANGE_M",
+    "SRC_DIR", "PLANT_SOURCES", "JOINTS", "MOTOR_JOINTS", "SUBJECT_PRESETS", "subject_presets", "FIT_RANGE_M",
     "KafMotor", "KafPlantParams", "plant_parameters", "load_parameter_file", "PlantModel", "lib",
     "subject_mass_height",
 ]
@@ -34,8 +34,6 @@ SRC_DIR = Path(__file__).resolve().parent / "src"
 PLANT_SOURCES = [SRC_DIR / "kaf_plant.c", SRC_DIR / "kaf_rigid_body_gen.c"]
 JOINTS = ("theta", "phi", "alpha", "psi")
 MOTOR_JOINTS = ("theta", "phi", "alpha")
-#: paper sec. 4.2: subject -> (mass kg, height m)
-SUBJECT_PRESETS = {1: (45.0, 1.5), 2: (65.0, 1.7), 3: (85.0, 1.9)}
 #: sec. 3: statures the final prototype fits
 FIT_RANGE_M = (1.6, 1.9)
 MASS_RANGE_KG = (30.0, 150.0)
@@ -75,6 +73,7 @@ def lib() -> ctypes.CDLL:
     so.kaf_plant_params_size.restype = ctypes.c_size_t
     if so.kaf_plant_params_size() != ctypes.sizeof(KafPlantParams):
         raise RuntimeError("KafPlantParams in model.py does not match kaf_plant.h")
+    so.kaf_subject_preset.argtypes = [ctypes.c_int, _D, _D]
     so.kaf_plant_default_params.argtypes = [_P, ctypes.c_double, ctypes.c_double]
     so.kaf_subject_rigid_body.argtypes = [ctypes.c_double, ctypes.c_double, _D]
     for name in ("kaf_stiffness", "kaf_spring_torque", "kaf_spring_energy"):
@@ -97,6 +96,23 @@ def lib() -> ctypes.CDLL:
     return so
 
 
+@lru_cache(maxsize=1)
+def subject_presets() -> dict[int, tuple[float, float]]:
+    """Paper sec. 4.2 subjects: preset -> (mass kg, height m), as defined in the plant core."""
+    out, n = {}, 1
+    m, h = ctypes.c_double(), ctypes.c_double()
+    while lib().kaf_subject_preset(n, ctypes.byref(m), ctypes.byref(h)) == 0:
+        out[n] = (m.value, h.value)
+        n += 1
+    return out
+
+
+def __getattr__(name):  # SUBJECT_PRESETS is read from the C core on first use
+    if name == "SUBJECT_PRESETS":
+        return subject_presets()
+    raise AttributeError(name)
+
+
 def subject_mass_height(subject: int | None = None, mass: float | None = None,
                         height: float | None = None) -> tuple[float, float]:
     """Resolve a subject preset and/or explicit mass and height, validating both.
@@ -105,11 +121,12 @@ def subject_mass_height(subject: int | None = None, mass: float | None = None,
     fit range (sec. 3: 1.6-1.9 m); preset 1 (1.5 m, sec. 4.2) is accepted with a warning.
     """
     if subject is not None:
-        if isinstance(subject, bool) or subject not in SUBJECT_PRESETS:
-            raise InputError("subject", subject, "one of 1, 2, 3 (paper sec. 4.2)")
-        m0, h0 = SUBJECT_PRESETS[subject]
+        presets = subject_presets()
+        if isinstance(subject, bool) or subject not in presets:
+            raise InputError("subject", subject, f"one of {', '.join(map(str, presets))} (paper sec. 4.2)")
+        m0, h0 = presets[subject]
     else:
-        m0, h0 = SUBJECT_PRESETS[2]
+        m0, h0 = subject_presets()[2]
     m = check_range("mass", m0 if mass is None else mass, 0.0, None, lo_open=True, unit="kg")
     m = check_range("mass", m, *MASS_RANGE_KG, unit="kg")
     h = check_range("height", h0 if height is None else height, 0.0, None, lo_open=True, unit="m")

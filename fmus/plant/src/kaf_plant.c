@@ -49,6 +49,16 @@ static const double K_PSI[5]   = {11.2, -17.1, 402.1, -1739.5, 5010.1};
 #define KAF_ELECTRICAL_TAU       1e-3   /* s, L/R (assumed, typical of small DC motors) */
 #define KAF_MECHANICAL_TAU       20e-3  /* s, J R / Kt^2 (assumed, typical of small DC motors) */
 
+static const double SUBJECTS[KAF_N_SUBJECTS][2] = {{45.0, 1.5}, {65.0, 1.7}, {85.0, 1.9}};
+
+int kaf_subject_preset(int subject, double *mass, double *height)
+{
+    if (subject < 1 || subject > KAF_N_SUBJECTS) return -1;
+    *mass = SUBJECTS[subject - 1][0];
+    *height = SUBJECTS[subject - 1][1];
+    return 0;
+}
+
 size_t kaf_plant_params_size(void) { return sizeof(KafPlantParams); }
 
 /* ---- 3x3 inertia helpers: tensor <-> table entries, parallel axis */

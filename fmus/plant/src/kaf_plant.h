@@ -57,6 +57,11 @@ typedef struct {
 /* Winter's shank length fraction: ankle point B lies 0.246 H below the knee point O. */
 #define KAF_SHANK_LENGTH_FRACTION 0.246
 
+/* Subject presets of paper sec. 4.2: 1 = 45 kg / 1.5 m, 2 = 65 kg / 1.7 m, 3 = 85 kg / 1.9 m.
+ * Returns 0 and fills mass/height, or -1 for an unknown preset. */
+#define KAF_N_SUBJECTS 3
+int  kaf_subject_preset(int subject, double *mass, double *height);
+
 /* Defaults for a subject of `mass` (kg) and `height` (m): Table 1 robot parts + Winter-scaled
  * human parts, the paper's stiffnesses and motors. Returns 0, or -1 if the inertia of a body
  * comes out non-physical (not positive definite / triangle inequality violated). */
