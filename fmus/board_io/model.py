@@ -1,0 +1,95 @@
+"""Python access to the board peripherals (``src/kaf_board_io.c``): the quantisation stage.
+
+The orchestrator's quantisation transforms call these C functions, the same code as the
+KafBoardIO FMU. One call per direction per step (``sample``, ``actuate``).
+"""
+
+from __future__ import annotations
+
+import ctypes
+from functools import lru_cache
+from pathlib import Path
+
+from fmus.native import load_library
+
+__all__ = ["SRC_DIR", "BOARD_IO_SOURCES", "KafBoardIOParams", "lib", "default_params", "ideal_params", "BoardIO"]
+
+SRC_DIR = Path(__file__).resolve().parent / "src"
+BOARD_IO_SOURCES = [SRC_DIR / "kaf_board_io.c"]
+
+
+class KafBoardIOParams(ctypes.Structure):
+    _fields_ = [("counts_per_rev", ctypes.c_int32), ("index_offset", ctypes.c_int32 * 4),
+                ("adc_bits", ctypes.c_int32), ("adc_vref", ctypes.c_double),
+                ("adc_divider", ctypes.c_double * 3), ("adc_noise_sd", ctypes.c_double),
+                ("pwm_max", ctypes.c_int32)]
+
+
+class KafRng(ctypes.Structure):
+    _fields_ = [("s", ctypes.c_uint64)]
+
+
+@lru_cache(maxsize=1)
+def lib() -> ctypes.CDLL:
+    so = load_library("kafboardio", BOARD_IO_SOURCES, [SRC_DIR])
+    P = ctypes.POINTER(KafBoardIOParams)
+    so.kaf_board_io_default_params.argtypes = [P]
+    so.kaf_board_io_ideal.argtypes = [P]
+    so.kaf_encoder_count.argtypes = [ctypes.c_double, ctypes.c_int32, ctypes.c_int32]
+    so.kaf_encoder_count.restype = ctypes.c_int32
+    so.kaf_adc_code.argtypes = [ctypes.c_double, ctypes.c_int32, ctypes.c_double]
+    so.kaf_adc_code.restype = ctypes.c_int32
+    so.kaf_rng_seed.argtypes = [ctypes.POINTER(KafRng), ctypes.c_uint64]
+    so.kaf_rng_normal.argtypes = [ctypes.POINTER(KafRng)]
+    so.kaf_rng_normal.restype = ctypes.c_double
+    so.kaf_board_io_sample.argtypes = [P, ctypes.POINTER(KafRng), ctypes.POINTER(ctypes.c_double),
+                                       ctypes.POINTER(ctypes.c_double), ctypes.POINTER(ctypes.c_int32),
+                                       ctypes.POINTER(ctypes.c_int32)]
+    so.kaf_board_io_actuate.argtypes = [P, ctypes.POINTER(ctypes.c_int32), ctypes.POINTER(ctypes.c_double)]
+    return so
+
+
+def default_params() -> KafBoardIOParams:
+    p = KafBoardIOParams()
+    lib().kaf_board_io_default_params(ctypes.byref(p))
+    return p
+
+
+def ideal_params(p: KafBoardIOParams | None = None) -> KafBoardIOParams:
+    """``p`` (default: the defaults) at 24-bit resolution: quantisation effectively off."""
+    p = p if p is not None else default_params()
+    lib().kaf_board_io_ideal(ctypes.byref(p))
+    return p
+
+
+class BoardIO:
+    """Encoder counters, ADC and PWM timer of the board, with a seeded noise generator."""
+
+    def __init__(self, params: KafBoardIOParams | None = None, seed: int = 0):
+        self.params = params if params is not None else default_params()
+        self._lib = lib()
+        self._rng = KafRng()
+        self._lib.kaf_rng_seed(ctypes.byref(self._rng), seed & 0xFFFFFFFFFFFFFFFF)
+        self._shaft = (ctypes.c_double * 4)()
+        self._sv = (ctypes.c_double * 3)()
+        self._counts = (ctypes.c_int32 * 4)()
+        self._codes = (ctypes.c_int32 * 3)()
+        self._pwm = (ctypes.c_int32 * 3)()
+        self._duty = (ctypes.c_double * 3)()
+        self._sample = self._lib.kaf_board_io_sample
+        self._actuate = self._lib.kaf_board_io_actuate
+        self._pp = ctypes.byref(self.params)
+        self._rp = ctypes.byref(self._rng)
+
+    def sample(self, shaft_angles, sensor_voltages):
+        """(encoder counts[4], ADC codes[3]) for shaft angles (rad) and sensor voltages (V)."""
+        self._shaft[:] = shaft_angles
+        self._sv[:] = sensor_voltages
+        self._sample(self._pp, self._rp, self._shaft, self._sv, self._counts, self._codes)
+        return list(self._counts), list(self._codes)
+
+    def actuate(self, pwm):
+        """PWM duties[3] for signed PWM commands[3]."""
+        self._pwm[:] = pwm
+        self._actuate(self._pp, self._pwm, self._duty)
+        return list(self._duty)

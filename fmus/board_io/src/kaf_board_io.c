@@ -1,0 +1,83 @@
+/* Board peripherals: see kaf_board_io.h. */
+#include "kaf_board_io.h"
+
+#include <math.h>
+
+#define TWO_PI 6.28318530717958647692
+
+void kaf_board_io_default_params(KafBoardIOParams *p)
+{
+    p->counts_per_rev = 800;           /* 200-pulse HEDS-9700-E50, x4 quadrature decoding */
+    for (int i = 0; i < KAF_BIO_NENC; i++) p->index_offset[i] = 0;
+    p->adc_bits = 12;                  /* Arduino Due ADC */
+    p->adc_vref = 3.3;
+    for (int i = 0; i < KAF_BIO_NADC; i++) p->adc_divider[i] = 2.0 / 3.0;  /* 5 V sensor -> 3.3 V pin */
+    p->adc_noise_sd = 0.0;
+    p->pwm_max = 4095;                 /* Due 12-bit PWM */
+}
+
+void kaf_board_io_ideal(KafBoardIOParams *p)
+{
+    p->counts_per_rev = 1 << 24;
+    p->adc_bits = 24;
+    p->adc_noise_sd = 0.0;
+    p->pwm_max = 1 << 24;
+}
+
+int32_t kaf_encoder_count(double shaft_angle, int32_t counts_per_rev, int32_t index_offset)
+{
+    double c = floor(shaft_angle * (double)counts_per_rev / TWO_PI);
+    if (c > 2147483647.0 - index_offset) c = 2147483647.0 - index_offset;   /* counter saturates */
+    if (c < -2147483648.0 - index_offset) c = -2147483648.0 - index_offset;
+    return (int32_t)c + index_offset;
+}
+
+int32_t kaf_adc_code(double pin_voltage, int32_t bits, double vref)
+{
+    double full = ldexp(1.0, bits);
+    double c = floor(pin_voltage / vref * full);
+    if (!(c >= 0.0)) return 0;                  /* also NaN */
+    if (c > full - 1.0) return (int32_t)(full - 1.0);
+    return (int32_t)c;
+}
+
+double kaf_pwm_duty(int32_t pwm, int32_t pwm_max)
+{
+    return (double)pwm / (double)pwm_max;
+}
+
+void kaf_rng_seed(KafRng *r, uint64_t seed) { r->s = seed; }
+
+static uint64_t splitmix64(KafRng *r)
+{
+    uint64_t z = (r->s += 0x9E3779B97F4A7C15ULL);
+    z = (z ^ (z >> 30)) * 0xBF58476D1CE4E5B9ULL;
+    z = (z ^ (z >> 27)) * 0x94D049BB133111EBULL;
+    return z ^ (z >> 31);
+}
+
+double kaf_rng_normal(KafRng *r)
+{
+    /* Box-Muller; u1 in (0, 1] */
+    double u1 = ((double)(splitmix64(r) >> 11) + 1.0) * 0x1.0p-53;
+    double u2 = (double)(splitmix64(r) >> 11) * 0x1.0p-53;
+    return sqrt(-2.0 * log(u1)) * cos(TWO_PI * u2);
+}
+
+void kaf_board_io_sample(const KafBoardIOParams *p, KafRng *rng, const double shaft[KAF_BIO_NENC],
+                         const double sensor_v[KAF_BIO_NADC], int32_t counts[KAF_BIO_NENC],
+                         int32_t codes[KAF_BIO_NADC])
+{
+    for (int i = 0; i < KAF_BIO_NENC; i++)
+        counts[i] = kaf_encoder_count(shaft[i], p->counts_per_rev, p->index_offset[i]);
+    for (int i = 0; i < KAF_BIO_NADC; i++) {
+        double v = sensor_v[i];
+        if (p->adc_noise_sd > 0.0 && rng) v += p->adc_noise_sd * kaf_rng_normal(rng);
+        codes[i] = kaf_adc_code(v * p->adc_divider[i], p->adc_bits, p->adc_vref);
+    }
+}
+
+void kaf_board_io_actuate(const KafBoardIOParams *p, const int32_t pwm[KAF_BIO_NPWM], double duty[KAF_BIO_NPWM])
+{
+    for (int i = 0; i < KAF_BIO_NPWM; i++) duty[i] = kaf_pwm_duty(pwm[i], p->pwm_max);
+}

@@ -1,0 +1,47 @@
+/* The controller board's peripherals between plant and firmware: quadrature encoder counters,
+ * the ADC behind the current sensors, and the PWM timer driving the L298 inputs.
+ *
+ * This is kafsim's single implementation of the quantisation stage (issue 4): the orchestrator
+ * applies it as transforms on the plant <-> controller connections, and the KafBoardIO FMU wraps
+ * it for SSP exchange (libcosim cannot connect Real outputs to Integer inputs).
+ * Choices (docs/model.md, "Sensors and quantisation"):
+ *   encoder  count = floor(shaft_angle * counts_per_rev / 2 pi) + index_offset   (x4 decoding of a
+ *            200-pulse HEDS-9700: 800 counts/rev; floor = the count changes when an edge is crossed)
+ *   ADC      code = clamp(floor((v_sensor + noise) * divider / vref * 2^bits), 0, 2^bits - 1)
+ *   PWM      duty = pwm / pwm_max
+ * "Ideal" (quantisation off) is the same code at 24-bit resolution (see kaf_board_io_ideal). */
+#ifndef KAF_BOARD_IO_H
+#define KAF_BOARD_IO_H
+
+#include <stdint.h>
+
+#define KAF_BIO_NENC 4
+#define KAF_BIO_NADC 3
+#define KAF_BIO_NPWM 3
+
+typedef struct {
+    int32_t counts_per_rev;                 /* quadrature counts per shaft revolution */
+    int32_t index_offset[KAF_BIO_NENC];     /* count at shaft angle 0 */
+    int32_t adc_bits;                       /* ADC resolution */
+    double  adc_vref;                       /* ADC reference, V */
+    double  adc_divider[KAF_BIO_NADC];      /* sensor -> ADC pin voltage ratio */
+    double  adc_noise_sd;                   /* Gaussian noise on the sensor voltage, V (0 = none) */
+    int32_t pwm_max;                        /* PWM count at duty 1 */
+} KafBoardIOParams;
+
+typedef struct { uint64_t s; } KafRng;      /* splitmix64 state; seeded, deterministic */
+
+void    kaf_board_io_default_params(KafBoardIOParams *p);
+void    kaf_board_io_ideal(KafBoardIOParams *p);   /* 24-bit encoders, ADC and PWM */
+int32_t kaf_encoder_count(double shaft_angle, int32_t counts_per_rev, int32_t index_offset);
+int32_t kaf_adc_code(double pin_voltage, int32_t bits, double vref);
+double  kaf_pwm_duty(int32_t pwm, int32_t pwm_max);
+void    kaf_rng_seed(KafRng *r, uint64_t seed);
+double  kaf_rng_normal(KafRng *r);
+/* one sample of all sensors; rng may be NULL when adc_noise_sd is 0 */
+void    kaf_board_io_sample(const KafBoardIOParams *p, KafRng *rng, const double shaft[KAF_BIO_NENC],
+                            const double sensor_v[KAF_BIO_NADC], int32_t counts[KAF_BIO_NENC],
+                            int32_t codes[KAF_BIO_NADC]);
+void    kaf_board_io_actuate(const KafBoardIOParams *p, const int32_t pwm[KAF_BIO_NPWM], double duty[KAF_BIO_NPWM]);
+
+#endif
