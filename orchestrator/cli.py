@@ -17,7 +17,13 @@ __all__ = ["main", "COMMAND_MODULES"]
 
 #: subcommand modules, in the order ``kafsim --help`` lists them
 COMMAND_MODULES = [
+    "orchestrator.commands.run",
     "orchestrator.commands.torques",
+    "orchestrator.commands.build_fmus",
+    "orchestrator.commands.view",
+    "orchestrator.commands.inspect",
+    "orchestrator.commands.recover",
+    "orchestrator.commands.device",
     "orchestrator.commands.optimize_axis",
 ]
 

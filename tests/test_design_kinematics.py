@@ -166,9 +166,14 @@ def test_two_hinge_motion_is_rigid_and_fixes_its_axes(preset):
     # points on the ST axis do not move under a pure ST rotation
     st_line = m.subtalar.point + np.outer([-0.03, 0.07], m.subtalar.direction)
     assert np.allclose(two_hinge_points(st_line, np.zeros(7), st_, m), st_line)
-    # composition: ST is carried by the talus -> differs from rotating about the fixed axes
-    assert not np.allclose(moved, two_hinge_points(two_hinge_points(
-        p0, tc[:1], [0.0], m)[0], [0.0], st_[:1], m)[0] * 0 + moved[0, None])
+    # the ST axis is carried by the talus: foot = R_tc (S + R_st (p0 - S)), which is not
+    # the same as turning about the ST axis left where it was in the neutral posture
+    s, r_tc = m.subtalar.point, axis_rotation(m.talocrural.direction, tc[0])
+    r_st = axis_rotation(m.subtalar.direction, st_[0])
+    carried = (r_tc @ (s + (p0 - s) @ r_st.T).T).T
+    assert np.allclose(moved[0], carried)
+    fixed_axis = s + ((p0 @ r_tc.T) - s) @ r_st.T
+    assert not np.allclose(moved[0], fixed_axis, atol=1e-3)
 
 
 @pytest.mark.parametrize("preset", ["inman", "gait2392"])

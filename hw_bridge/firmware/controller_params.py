@@ -1,0 +1,424 @@
+"""The controller core's parameter table: the single source of truth.
+
+Every parameter of the C controller core (``core/kaf_ctrl.c``) is one :class:`Param` entry in
+:data:`PARAMS`: name (in the paper's terms), C type (``double`` or ``int32``), unit, default,
+allowed range (inclusive) and a description. From this table are generated
+
+* the C header ``core/kaf_ctrl_params.h`` (``struct KafCtrlParams``, the X-macro table that
+  ``kaf_ctrl.c`` expands into ``kaf_ctrl_default_params`` and the range checks of
+  ``kaf_ctrl_init``), committed to git so the firmware builds without Python;
+* the ctypes mirror of the struct (:mod:`hw_bridge.firmware.core_binding`);
+* the parameter table of ``docs/controller.md``.
+
+Regenerate after editing the table, and check that the committed files are up to date::
+
+    python -m hw_bridge.firmware.controller_params          # rewrite header and doc table
+    python -m hw_bridge.firmware.controller_params --check  # exit 1 if either is stale
+
+Angles are in rad, times in s, voltages in V (the paper's PI gains are V/rad and V/(rad s),
+sec. 4.2 and 5.3). The defaults are the paper's simulation gains (sec. 4.2);
+:data:`PRESETS` holds the experiment gains (sec. 5.3) as a named preset.
+"""
+
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import textwrap
+from dataclasses import dataclass
+from pathlib import Path
+
+__all__ = ["Param", "PARAMS", "BY_NAME", "DEFAULTS", "MODES", "PRESETS", "JOINTS", "MOTORS",
+           "HEADER_PATH", "DOC_PATH", "generate_header", "generate_doc_table", "stale_files",
+           "write_generated", "main"]
+
+HERE = Path(__file__).resolve().parent
+HEADER_PATH = HERE / "core" / "kaf_ctrl_params.h"
+DOC_PATH = HERE.parent.parent / "docs" / "controller.md"
+DOC_BEGIN = "<!-- BEGIN GENERATED PARAMETER TABLE (hw_bridge/firmware/controller_params.py) -->"
+DOC_END = "<!-- END GENERATED PARAMETER TABLE -->"
+
+#: measured joints (encoder order) and actuated joints (motor / current-sensor order)
+JOINTS = ("theta", "phi", "alpha", "psi")
+MOTORS = ("theta", "phi", "alpha")
+#: values of the int32 parameter ``mode``
+MODES = {"cpm": 0, "sine": 1}
+
+_CTYPES = ("double", "int32")
+_INT32_MIN, _INT32_MAX = -2**31, 2**31 - 1
+
+
+@dataclass(frozen=True)
+class Param:
+    """One controller parameter. ``lo``/``hi`` bound the allowed values (inclusive)."""
+
+    name: str
+    ctype: str
+    unit: str
+    default: float
+    lo: float
+    hi: float
+    description: str
+    group: str = ""
+
+    def __post_init__(self):
+        if self.ctype not in _CTYPES:
+            raise ValueError(f"{self.name}: ctype {self.ctype!r} not in {_CTYPES}")
+        if not self.name.isidentifier():
+            raise ValueError(f"{self.name!r} is not a C identifier")
+        if not self.lo <= self.default <= self.hi:
+            raise ValueError(f"{self.name}: default {self.default} outside [{self.lo}, {self.hi}]")
+        if self.ctype == "int32":
+            for v in (self.default, self.lo, self.hi):
+                if v != int(v) or not _INT32_MIN <= v <= _INT32_MAX:
+                    raise ValueError(f"{self.name}: {v} is not an int32")
+        if "*/" in self.description or "\\" in self.description or '"' in self.description:
+            raise ValueError(f"{self.name}: description must not contain */, \\ or \"")
+
+
+def _deg(x: float) -> float:
+    return math.radians(x)
+
+
+_P: list[Param] = []
+_group = ""
+
+
+def _section(title: str) -> None:
+    global _group
+    _group = title
+
+
+def _add(name, ctype, unit, default, lo, hi, description):
+    _P.append(Param(name, ctype, unit, default, lo, hi, description, _group))
+
+
+def _per_joint(fmt, joints, ctype, unit, defaults, lo, hi, description):
+    for j in joints:
+        _add(fmt.format(j=j), ctype, unit, defaults[j], lo, hi, description.format(j=j))
+
+
+_PI2 = 2 * math.pi
+_ANG = (-_PI2, _PI2)  # any angle parameter: one turn either way
+
+# ---------------------------------------------------------------------------------------------
+_section("Timing and mode")
+_add("mode", "int32", "-", MODES["cpm"], 0, 1,
+     "reference mode: 0 = cpm (passive assistance: isokinetic ramps with dwells, sec. 4.2/5.3), "
+     "1 = sine (eq. 17)")
+_add("tick_s", "double", "s", 0.001, 1e-5, 0.1,
+     "controller tick (sample time of all loops); time is t = k*tick_s from the tick counter")
+_add("n_cycles", "int32", "-", 3, 0, 1_000_000,
+     "number of training cycles (cpm) or periods (sine); afterwards the reference holds and "
+     "the FINISHED status bit is set")
+
+_section("Reference: cpm (passive assistance, sec. 4.2 and 5.3)")
+_add("ramp_time", "double", "s", 7.5, 0.01, 3600.0,
+     "duration of each isokinetic (constant-speed) ramp between state A and state B")
+_add("dwell_time", "double", "s", 2.5, 0.0, 3600.0,
+     "rest at each state for muscle relaxation (also once at A after the approach)")
+_add("theta_flexed", "double", "rad", _deg(0.0), *_ANG,
+     "state A knee F/E: knee flexed (0 deg, sec. 4.2)")
+_add("theta_extended", "double", "rad", _deg(80.0), *_ANG,
+     "state B knee F/E: knee extended (80 deg, sec. 4.2)")
+_add("phi_inversion", "double", "rad", _deg(20.0), *_ANG,
+     "state A A/A: ankle-foot inversion (+20 deg, sec. 5.2)")
+_add("phi_eversion", "double", "rad", _deg(-20.0), *_ANG,
+     "state B A/A: ankle-foot eversion (-20 deg, sec. 5.2)")
+_add("rom_scale_start", "double", "-", 1.0, 0.0, 1.0,
+     "ROM growth (sec. 4.2): amplitude of cycle 0, s_k = min(1, rom_scale_start + "
+     "k*rom_scale_step), about state A for theta and about 0 for phi")
+_add("rom_scale_step", "double", "-", 0.0, 0.0, 1.0,
+     "ROM growth: amplitude increase per cycle")
+_add("eq18_psi_gain", "double", "-", 0.818, -10.0, 10.0,
+     "eq. 18: psi = eq18_psi_gain*phi (rad/rad), used for the psi reference and its session ROM")
+_add("eq18_alpha_gain", "double", "-", -0.943, -10.0, 10.0,
+     "eq. 18: alpha = eq18_alpha_gain*phi + eq18_alpha_offset (rad/rad)")
+_add("eq18_alpha_offset", "double", "rad", -0.08, -math.pi, math.pi,
+     "eq. 18: alpha offset (rad)")
+_add("approach_speed_min", "double", "rad/s", 0.05, 1e-4, 10.0,
+     "floor of the per-joint speed used to time the approach ramp (only matters when a joint "
+     "does not move in cycle 0; the defaults give 0.186 rad/s theta, 0.093 rad/s phi)")
+
+_section("Reference: sine (eq. 17)")
+_add("sine_period", "double", "s", 15.0, 0.1, 3600.0, "period T of eq. 17")
+_add("sine_theta_amp", "double", "rad", _deg(45.0), *_ANG,
+     "eq. 17: theta = sine_theta_amp*(1 - cos(2 pi t/T)) (45 deg)")
+_add("sine_phi_amp", "double", "rad", _deg(15.0), *_ANG,
+     "eq. 17: phi = sine_phi_amp*cos(2 pi t/T) (15 deg)")
+_add("sine_alpha_amp", "double", "rad", _deg(-20.0), *_ANG,
+     "eq. 17: alpha = sine_alpha_amp*cos(2 pi t/T) (-20 deg)")
+_add("sine_psi_amp", "double", "rad", _deg(10.0), *_ANG,
+     "eq. 17: psi = sine_psi_amp*cos(2 pi t/T) (10 deg)")
+
+_section("PI loops (sec. 4.2 and 5.3; Figure 10)")
+_SIM_GAINS = {"theta": (120.0, 60.0), "phi": (4000.0, 60.0), "alpha": (600.0, 80.0)}
+_EXP_GAINS = {"theta": (60.0, 30.0), "phi": (2000.0, 30.0), "alpha": (150.0, 20.0)}
+for _j in MOTORS:
+    _add(f"kp_{_j}", "double", "V/rad", _SIM_GAINS[_j][0], 0.0, 1e6,
+         f"{_j}-PI proportional gain (paper simulation set, sec. 4.2)")
+    _add(f"ki_{_j}", "double", "V/(rad s)", _SIM_GAINS[_j][1], 0.0, 1e6,
+         f"{_j}-PI integral gain (paper simulation set, sec. 4.2)")
+_add("supply_voltage", "double", "V", 12.0, 0.1, 100.0,
+     "motor supply; the PI output saturates at +-supply_voltage and maps to +-pwm_max")
+_add("pwm_max", "int32", "-", 4095, 1, 65535, "PWM full scale (Arduino Due 12-bit PWM)")
+
+_section("Encoders (HEDS-9700, sec. 3)")
+_add("counts_per_rev", "int32", "counts", 800, 1, 10_000_000,
+     "counts per encoder-shaft revolution: 200 pulses x4 quadrature decoding")
+_per_joint("enc_gear_{j}", JOINTS, "double", "-",
+           {"theta": 1.0, "phi": 7.5, "alpha": 1.0, "psi": 1.0}, 0.001, 10000.0,
+           "encoder-shaft revolutions per {j} revolution (phi: encoder on the motor/pinion shaft, "
+           "divided by 7.5, sec. 3)")
+_per_joint("enc_sign_{j}", JOINTS, "int32", "-", dict.fromkeys(JOINTS, 1), -1, 1,
+           "{j} counting direction: +1 or -1 (0 is rejected)")
+_per_joint("index_offset_{j}", JOINTS, "int32", "counts", dict.fromkeys(JOINTS, 0),
+           -1_000_000_000, 1_000_000_000, "{j} counter value at angle 0")
+
+_section("Current sensors (ACS712 into the Due's ADC, sec. 5.1)")
+_add("adc_bits", "int32", "bits", 12, 1, 24, "ADC resolution: v_adc = code*adc_vref/2^adc_bits")
+_add("adc_vref", "double", "V", 3.3, 0.1, 10.0, "ADC reference voltage")
+_per_joint("adc_divider_{j}", MOTORS, "double", "-", dict.fromkeys(MOTORS, 2.0 / 3.0),
+           0.01, 1.0, "{j} voltage divider between sensor and ADC: v_adc = divider*v_sensor "
+           "(5 V ACS712 through 2:3 into the 3.3 V ADC)")
+_per_joint("cs_offset_{j}", MOTORS, "double", "V", dict.fromkeys(MOTORS, 2.5), 0.0, 10.0,
+           "{j} current-sensor output at zero current")
+_per_joint("cs_sensitivity_{j}", MOTORS, "double", "V/A",
+           {"theta": 0.100, "phi": 0.185, "alpha": 0.185}, 1e-4, 10.0,
+           "{j} current-sensor sensitivity (ACS712-20A 0.100, ACS712-05B 0.185)")
+_add("current_filter_fc", "double", "Hz", 1.6, 0.001, 1000.0,
+     "cut-off of the first-order low-pass on the currents for the torque estimate (sec. 5.1); "
+     "exact discretisation a = exp(-2 pi fc tick_s)")
+
+_section("Motors and drivers (placeholders; sec. 5.1)")
+_per_joint("kt_{j}", MOTORS, "double", "N m/A", {"theta": 0.5, "phi": 3.0, "alpha": 6.0},
+           1e-4, 1000.0, "{j}-motor torque constant at the gear-motor output (= back-EMF "
+           "constant Ke in V s/rad)")
+_per_joint("trans_ratio_{j}", MOTORS, "double", "-", {"theta": 10.0, "phi": 7.5, "alpha": 1.0},
+           0.001, 10000.0, "{j} transmission ratio N from gear-motor output to joint "
+           "(theta cable 1:10, phi pinion-gear 1:7.5, alpha direct)")
+_per_joint("r_{j}", MOTORS, "double", "ohm", {"theta": 0.6, "phi": 108.0, "alpha": 10.3},
+           0.0, 100000.0, "{j}-motor terminal resistance")
+_add("driver_drop", "double", "V", 1.8, 0.0, 10.0,
+     "L298 voltage drop: applied voltage = command*(supply_voltage - driver_drop)/supply_voltage")
+
+_section("Safety")
+_add("check_robot_rom", "int32", "-", 1, 0, 1,
+     "1 = trip when a measured angle leaves the robot ROM")
+_add("check_session_rom", "int32", "-", 1, 0, 1,
+     "1 = trip when a measured angle leaves the session ROM (reference envelope + margin)")
+_add("check_tracking", "int32", "-", 1, 0, 1,
+     "1 = trip when |ref - angle| of an actuated joint exceeds its track_err_max")
+_add("check_encoder_jump", "int32", "-", 1, 0, 1,
+     "1 = trip when a counter moves more than the max joint speed allows in one tick")
+_add("check_encoder_stuck", "int32", "-", 1, 0, 1,
+     "1 = trip when the back-EMF observer disagrees with the encoder (stuck/slipping encoder)")
+_ROM = {"theta": (-50.0, 90.0), "phi": (-60.0, 60.0), "alpha": (-70.0, 60.0), "psi": (-50.0, 50.0)}
+for _j in JOINTS:
+    _add(f"rom_min_{_j}", "double", "rad", _deg(_ROM[_j][0]), *_ANG,
+         f"robot ROM lower limit of {_j} ({_ROM[_j][0]:g} deg, sec. 3)")
+    _add(f"rom_max_{_j}", "double", "rad", _deg(_ROM[_j][1]), *_ANG,
+         f"robot ROM upper limit of {_j} ({_ROM[_j][1]:g} deg, sec. 3)")
+_per_joint("session_margin_{j}", JOINTS, "double", "rad", dict.fromkeys(JOINTS, _deg(10.0)),
+           0.0, _PI2, "margin of the session ROM of {j} around the envelope of the reference "
+           "states (10 deg)")
+_per_joint("track_err_max_{j}", MOTORS, "double", "rad", dict.fromkeys(MOTORS, _deg(15.0)),
+           1e-4, _PI2, "maximum tracking error |ref - angle| of {j} (15 deg)")
+_add("enc_max_speed", "double", "rad/s", 6.0, 0.01, 1000.0,
+     "max plausible joint speed; max_counts_per_tick = max(1, ceil(enc_max_speed*tick_s*"
+     "counts_per_rev*enc_gear/(2 pi))) per joint")
+_per_joint("stuck_gain_{j}", MOTORS, "double", "1/s", dict.fromkeys(MOTORS, 1.0), 0.0, 10000.0,
+           "{j} observer correction gain L toward the encoder angle; a frozen encoder while the "
+           "joint turns at w gives a residual that settles at w/L (to be tuned in closed loop)")
+_per_joint("stuck_threshold_{j}", MOTORS, "double", "rad",
+           {"theta": 0.15, "phi": 0.15, "alpha": 0.15}, 1e-4, _PI2,
+           "{j} trip threshold on |observer - encoder angle|; must exceed the residual that "
+           "model error causes in a fault-free session (to be tuned in closed loop)")
+
+PARAMS: tuple[Param, ...] = tuple(_P)
+BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
+if len(BY_NAME) != len(PARAMS):  # pragma: no cover - guards the table itself
+    raise RuntimeError("duplicate parameter names in PARAMS")
+#: name -> default value (int for int32 parameters)
+DEFAULTS: dict[str, float | int] = {
+    p.name: int(p.default) if p.ctype == "int32" else float(p.default) for p in PARAMS}
+#: named parameter sets (overrides of the defaults). "simulation" is the default (sec. 4.2);
+#: "experiment" the gains finally used on the robot (sec. 5.3: theta and phi halved, alpha /4).
+PRESETS: dict[str, dict[str, float]] = {
+    "simulation": {f"{k}_{j}": g for j, (kp, ki) in _SIM_GAINS.items()
+                   for k, g in (("kp", kp), ("ki", ki))},
+    "experiment": {f"{k}_{j}": g for j, (kp, ki) in _EXP_GAINS.items()
+                   for k, g in (("kp", kp), ("ki", ki))},
+}
+
+
+# ---------------------------------------------------------------------------------------------
+# generators
+def _c_double(v: float) -> str:
+    s = repr(float(v))  # shortest round-trip representation: exact in C
+    if "e" not in s and "." not in s and "inf" not in s:
+        s += ".0"
+    return s
+
+
+def _c_value(p: Param, v: float) -> str:
+    return str(int(v)) if p.ctype == "int32" else _c_double(v)
+
+
+def _range_text(p: Param) -> str:
+    if p.ctype == "int32":
+        return f"[{int(p.lo)}, {int(p.hi)}]"
+    return f"[{p.lo:.6g}, {p.hi:.6g}]"
+
+
+def _default_text(p: Param) -> str:
+    if p.ctype == "int32":
+        return str(int(p.default))
+    txt = f"{p.default:.6g}"
+    if p.unit == "rad" and p.default != 0:
+        txt += f" ({math.degrees(p.default):.6g} deg)"
+    return txt
+
+
+def generate_header() -> str:
+    """Return the text of ``core/kaf_ctrl_params.h``."""
+    out = [
+        "/* kaf_ctrl_params.h -- parameters of the kafsim controller core.",
+        " *",
+        " * GENERATED from hw_bridge/firmware/controller_params.py: do not edit by hand.",
+        " * Regenerate with `python -m hw_bridge.firmware.controller_params`.",
+        " *",
+        " * KafCtrlParams holds every parameter; KAF_CTRL_PARAM_TABLE(X) lists them as",
+        " * X(type, name, unit, default, min, max) with type D (double) or I (int32_t) and",
+        " * min/max inclusive. kaf_ctrl.c expands the table into kaf_ctrl_default_params(),",
+        " * the range checks of kaf_ctrl_init() and kaf_ctrl_param_info().",
+        " */",
+        "#ifndef KAF_CTRL_PARAMS_H",
+        "#define KAF_CTRL_PARAMS_H",
+        "",
+        "#include <stdint.h>",
+        "",
+        "#ifdef __cplusplus",
+        'extern "C" {',
+        "#endif",
+        "",
+        "/* values of the parameter `mode` */",
+    ]
+    for name, val in MODES.items():
+        out.append(f"#define KAF_MODE_{name.upper()} {val}")
+    out += ["", f"#define KAF_CTRL_N_PARAMS {len(PARAMS)}", "",
+            "typedef struct KafCtrlParams {"]
+    group = None
+    for p in PARAMS:
+        if p.group != group:
+            group = p.group
+            out.append(f"    /* --- {group} --- */")
+        ctype = "double " if p.ctype == "double" else "int32_t"
+        out.append(f"    {ctype} {p.name};")
+        text = (f"/* [{p.unit}] default {_default_text(p)}, range {_range_text(p)}: "
+                f"{p.description} */")
+        out += textwrap.wrap(text, width=100, initial_indent=" " * 8, subsequent_indent=" " * 11,
+                             break_on_hyphens=False, break_long_words=False)
+    out += ["} KafCtrlParams;", "",
+            "/* X(type, name, unit, default, min, max) */",
+            "#define KAF_CTRL_PARAM_TABLE(X) \\"]
+    for p in PARAMS:
+        t = "D" if p.ctype == "double" else "I"
+        out.append(f'    X({t}, {p.name}, "{p.unit}", {_c_value(p, p.default)}, '
+                   f"{_c_double(p.lo)}, {_c_double(p.hi)}) \\")
+    out += ["    /* end of KAF_CTRL_PARAM_TABLE */", "",
+            "/* Type of a parameter in KafCtrlParamInfo. */",
+            "#define KAF_PARAM_DOUBLE 0",
+            "#define KAF_PARAM_INT32 1", "",
+            "/* One row of the parameter table (see kaf_ctrl_param_info()). */",
+            "typedef struct KafCtrlParamInfo {",
+            "    const char *name;",
+            "    const char *unit;",
+            "    int32_t type;          /* KAF_PARAM_DOUBLE or KAF_PARAM_INT32 */",
+            "    uint32_t offset;       /* offsetof(KafCtrlParams, name) */",
+            "    double default_value;",
+            "    double min;            /* inclusive */",
+            "    double max;            /* inclusive */",
+            "} KafCtrlParamInfo;", "",
+            "/* Fill *p with the defaults of the table. */",
+            "void kaf_ctrl_default_params(KafCtrlParams *p);",
+            "/* Number of parameters (KAF_CTRL_N_PARAMS) and row i of the table (NULL if out of",
+            " * range): lets a wrapper (FMU, serial protocol) set parameters by name or index. */",
+            "int32_t kaf_ctrl_param_count(void);",
+            "const KafCtrlParamInfo *kaf_ctrl_param_info(int32_t i);", "",
+            "#ifdef __cplusplus",
+            "}",
+            "#endif",
+            "",
+            "#endif /* KAF_CTRL_PARAMS_H */", ""]
+    return "\n".join(out)
+
+
+def generate_doc_table() -> str:
+    """Return the markdown parameter table (without the surrounding markers)."""
+    lines = []
+    group = None
+    for p in PARAMS:
+        if p.group != group:
+            group = p.group
+            lines += ["", f"**{group}**", "",
+                      "| name | type | unit | default | range | description |",
+                      "|---|---|---|---|---|---|"]
+        lines.append(f"| `{p.name}` | {p.ctype} | {p.unit} | {_default_text(p)} | "
+                     f"{_range_text(p)} | {p.description.replace('|', chr(92) + '|')} |")
+    return "\n".join(lines).strip("\n")
+
+
+def _doc_with_table(text: str) -> str:
+    try:
+        head, rest = text.split(DOC_BEGIN, 1)
+        _, tail = rest.split(DOC_END, 1)
+    except ValueError:
+        raise RuntimeError(f"{DOC_PATH}: markers {DOC_BEGIN!r} ... {DOC_END!r} not found") from None
+    return f"{head}{DOC_BEGIN}\n{generate_doc_table()}\n{DOC_END}{tail}"
+
+
+def _targets() -> dict[Path, str]:
+    return {HEADER_PATH: generate_header(),
+            DOC_PATH: _doc_with_table(DOC_PATH.read_text(encoding="utf-8"))}
+
+
+def stale_files() -> list[Path]:
+    """Generated files whose committed text differs from what the table generates."""
+    stale = []
+    for path, text in _targets().items():
+        if not path.exists() or path.read_text(encoding="utf-8") != text:
+            stale.append(path)
+    return stale
+
+
+def write_generated() -> list[Path]:
+    """Rewrite the stale generated files; return them."""
+    targets = _targets()
+    stale = stale_files()
+    for path in stale:
+        path.write_text(targets[path], encoding="utf-8")
+    return stale
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="python -m hw_bridge.firmware.controller_params",
+                                 description="Generate the controller core's C header and the "
+                                             "parameter table of docs/controller.md.")
+    ap.add_argument("--check", action="store_true",
+                    help="only check that the generated files are up to date (exit 1 if not)")
+    args = ap.parse_args(argv)
+    if args.check:
+        stale = stale_files()
+        for p in stale:
+            print(f"stale: {p} (run python -m hw_bridge.firmware.controller_params)",
+                  file=sys.stderr)
+        return 1 if stale else 0
+    for p in write_generated():
+        print(f"wrote {p}")
+    return 0
+
+
+if __name__ == "__main__":  # pragma: no cover
+    sys.exit(main())

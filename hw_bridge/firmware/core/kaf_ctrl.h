@@ -1,0 +1,186 @@
+/* kaf_ctrl.h -- controller core of the 4-DOF knee and ankle-foot rehabilitation robot.
+ *
+ * Alipour et al., "A New 4-DOF Robot for Rehabilitation of Knee and Ankle-Foot Complex":
+ * three PI position loops (theta = knee F/E, phi = A/A, alpha = ankle P/D; psi = S/P is passive
+ * and only measured), sec. 4.2 / Figure 10, running passive assistance (CPM) training,
+ * sec. 4.2 / 5.3, or the sinusoidal sample trajectory of eq. 17.
+ *
+ * This is THE implementation of the control law. It is compiled unchanged into the controller
+ * FMU, the Arduino Due sketch and the host-side emulated board, so it is portable C99:
+ *   - no dynamic memory, no global or static mutable state: all state is in KafController,
+ *     which the caller allocates (statically on the Due);
+ *   - no I/O; no library beyond <math.h>, <stdint.h>, <string.h> (plus the freestanding
+ *     <stddef.h> for offsetof);
+ *   - deterministic: the outputs are a pure function of the parameters and the sequence of
+ *     inputs; time is t = k*tick_s from the integer tick counter k, never accumulated.
+ *
+ * Call order:
+ *     KafCtrlParams p; kaf_ctrl_default_params(&p); ...adjust p...;
+ *     if (kaf_ctrl_init(&c, &p, msg, sizeof msg) != 0) { report msg; }
+ *     every tick: read encoders and ADCs; kaf_ctrl_step(&c, &in, &out); write out.pwm.
+ * kaf_ctrl_init() also re-arms after a trip (it is the only way to clear a latched trip).
+ * If it fails, the controller is left in a tripped state (TRIPPED | TRIP_PARAM): stepping it is
+ * safe and always outputs PWM 0.
+ *
+ * Number format: doubles. The Due's Cortex-M3 (SAM3X8E, 84 MHz) has no FPU, so all arithmetic
+ * is soft-float; double was chosen over float because the integrator, the observer and the
+ * ramp interpolation accumulate small increments (tick 1 ms) on values of order 1 and a float
+ * (24-bit mantissa) would lose them, and because the FMU and the host builds must agree
+ * bit-for-bit with the firmware. Cost estimate per tick: exp() and the sensor/PWM scalings are
+ * precomputed in kaf_ctrl_init(); a tick is ~150 soft-double add/mul/compare (~60-100 cycles
+ * each with libgcc's ARM routines), ~10 divisions (~200-400 cycles: the 4 encoder decodings
+ * follow the formula literally so that e.g. 200 counts is exactly 90 deg, the ramp fractions and
+ * the 3 PWM scalings) plus one cos() in sine mode (~3-5k cycles), i.e. roughly 20-30k cycles =
+ * 0.25-0.35 ms at 84 MHz, leaving well over half of a 1 ms tick for the serial link and the
+ * rest of the sketch.
+ */
+#ifndef KAF_CTRL_H
+#define KAF_CTRL_H
+
+#include <stdint.h>
+#include <string.h> /* size_t */
+
+#include "kaf_ctrl_params.h"
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* Joint indices: encoders are theta, phi, alpha, psi; motors and current sensors are the first
+ * three (psi is passive). */
+#define KAF_THETA 0
+#define KAF_PHI 1
+#define KAF_ALPHA 2
+#define KAF_PSI 3
+#define KAF_N_JOINTS 4
+#define KAF_N_MOTORS 3
+
+/* ---- status word (KafCtrlOutputs.status); bit positions are fixed ---------------------------
+ * bit  0 RUNNING            session in progress: not finished and not tripped
+ * bit  1 DWELL              reference is resting at a state (cpm dwell)
+ * bit  2 FINISHED           all cycles done; the reference holds the final state
+ * bit  3 TRIPPED            safety stop, latched until kaf_ctrl_init(): PWM = 0
+ * bit  4 TRIP_ROBOT_ROM     a measured angle left the robot ROM (rom_min_j, rom_max_j)
+ * bit  5 TRIP_SESSION_ROM   a measured angle left the session ROM (reference envelope + margin)
+ * bit  6 TRIP_TRACKING      |ref - angle| > track_err_max_j on an actuated joint
+ * bit  7 TRIP_ENCODER_JUMP  a counter moved more than max_counts_per_tick in one tick
+ * bit  8 TRIP_ENCODER_STUCK back-EMF observer and encoder disagree (stuck/slipping encoder)
+ * bit  9 TRIP_PARAM         kaf_ctrl_init() rejected the parameters
+ * bits 10-15 reserved (0)
+ * bit 16 JOINT_THETA, bit 17 JOINT_PHI, bit 18 JOINT_ALPHA, bit 19 JOINT_PSI:
+ *        the joint(s) whose check tripped (KAF_ST_JOINT(j) = 1 << (16 + j))
+ * bits 20-31 reserved (0)
+ * The trip bits are those of the first tick that tripped (every cause and joint found in that
+ * tick); later ticks add nothing. RUNNING/DWELL/FINISHED keep following the reference
+ * generator, which keeps running after a trip (for logging) while the PWM stays 0. */
+#define KAF_ST_RUNNING (1u << 0)
+#define KAF_ST_DWELL (1u << 1)
+#define KAF_ST_FINISHED (1u << 2)
+#define KAF_ST_TRIPPED (1u << 3)
+#define KAF_ST_TRIP_ROBOT_ROM (1u << 4)
+#define KAF_ST_TRIP_SESSION_ROM (1u << 5)
+#define KAF_ST_TRIP_TRACKING (1u << 6)
+#define KAF_ST_TRIP_ENCODER_JUMP (1u << 7)
+#define KAF_ST_TRIP_ENCODER_STUCK (1u << 8)
+#define KAF_ST_TRIP_PARAM (1u << 9)
+#define KAF_ST_JOINT_SHIFT 16
+#define KAF_ST_JOINT(j) (1u << (KAF_ST_JOINT_SHIFT + (unsigned)(j)))
+#define KAF_ST_JOINT_THETA KAF_ST_JOINT(KAF_THETA)
+#define KAF_ST_JOINT_PHI KAF_ST_JOINT(KAF_PHI)
+#define KAF_ST_JOINT_ALPHA KAF_ST_JOINT(KAF_ALPHA)
+#define KAF_ST_JOINT_PSI KAF_ST_JOINT(KAF_PSI)
+/* every bit that is latched by a trip */
+#define KAF_ST_TRIP_MASK                                                              \
+    (KAF_ST_TRIPPED | KAF_ST_TRIP_ROBOT_ROM | KAF_ST_TRIP_SESSION_ROM | KAF_ST_TRIP_TRACKING | \
+     KAF_ST_TRIP_ENCODER_JUMP | KAF_ST_TRIP_ENCODER_STUCK | KAF_ST_TRIP_PARAM |               \
+     (0xFu << KAF_ST_JOINT_SHIFT))
+
+/* ---- phase of the reference generator (KafCtrlOutputs.phase) ----------------------------- */
+#define KAF_PHASE_APPROACH 0u /* ramp from the pose measured at the first tick to the start */
+#define KAF_PHASE_RAMP 1u     /* cpm: isokinetic ramp between the states; sine: moving (eq. 17) */
+#define KAF_PHASE_DWELL 2u    /* cpm: resting at state A or B */
+#define KAF_PHASE_FINISHED 3u /* holding the final state */
+
+/* kaf_ctrl_init() return values */
+#define KAF_OK 0
+#define KAF_EPARAM 1 /* a parameter is invalid: msg names it, its value and the allowed range */
+#define KAF_ENULL 2  /* ctrl or params is NULL */
+
+/* What the microcontroller reads each tick. */
+typedef struct KafCtrlInputs {
+    int32_t enc_counts[KAF_N_JOINTS]; /* quadrature counters theta, phi, alpha, psi */
+    int32_t adc_codes[KAF_N_MOTORS];  /* current-sensor ADC codes of the theta, phi, alpha motors */
+} KafCtrlInputs;
+
+/* What it drives and reports each tick. */
+typedef struct KafCtrlOutputs {
+    int32_t pwm[KAF_N_MOTORS];        /* signed duty in [-pwm_max, pwm_max]; + drives the joint + */
+    double ref[KAF_N_JOINTS];         /* reference angles (rad) */
+    double angle[KAF_N_JOINTS];       /* decoded measured angles (rad) */
+    double torque_est[KAF_N_MOTORS];  /* joint torques (N m): Kt*N*low-passed current (sec. 5.1) */
+    uint32_t status;                  /* KAF_ST_* bits */
+    uint32_t phase;                   /* KAF_PHASE_* */
+    int32_t cycle;                    /* -1 before the first cycle, k during cycle k (0-based),
+                                         n_cycles when finished */
+    /* diagnostics (for logging and for tuning the checks) */
+    double voltage[KAF_N_MOTORS];     /* commanded PI voltage after saturation (V); 0 if tripped */
+    double current[KAF_N_MOTORS];     /* unfiltered motor currents (A) */
+    double obs_residual[KAF_N_MOTORS];/* back-EMF observer minus encoder angle (rad) */
+} KafCtrlOutputs;
+
+/* All state of one controller. Allocate it (statically on the Due); treat it as opaque. */
+typedef struct KafController {
+    KafCtrlParams p;
+    /* derived in kaf_ctrl_init() */
+    double enc_num[KAF_N_JOINTS];         /* enc_sign*2*pi */
+    double enc_den[KAF_N_JOINTS];         /* counts_per_rev*enc_gear */
+    int32_t max_counts_per_tick[KAF_N_JOINTS];
+    double amp_per_code[KAF_N_MOTORS];    /* adc_vref/2^bits/divider/sensitivity */
+    double amp_offset[KAF_N_MOTORS];      /* cs_offset/sensitivity */
+    double kp[KAF_N_MOTORS], ki[KAF_N_MOTORS];
+    double track_max[KAF_N_MOTORS];
+    double torque_per_amp[KAF_N_MOTORS];  /* kt*trans_ratio */
+    double r[KAF_N_MOTORS];
+    double inv_ke_n[KAF_N_MOTORS];        /* 1/(kt*trans_ratio) */
+    double obs_g[KAF_N_MOTORS];           /* 1 - exp(-stuck_gain*tick_s) */
+    double stuck_thr[KAF_N_MOTORS];
+    double volt_per_pwm;                  /* supply_voltage/pwm_max */
+    double pwm_per_volt;                  /* pwm_max/supply_voltage */
+    double applied_per_cmd;               /* (supply_voltage - driver_drop)/supply_voltage */
+    double filt_a;                        /* exp(-2*pi*current_filter_fc*tick_s) */
+    double rom_lo[KAF_N_JOINTS], rom_hi[KAF_N_JOINTS];
+    double state_lo[KAF_N_JOINTS], state_hi[KAF_N_JOINTS]; /* envelope of the reference states */
+    double start_ref[KAF_N_JOINTS];       /* where the session proper starts (cpm: A_0) */
+    double speed[2];                      /* theta, phi speeds that time the approach (rad/s) */
+    /* runtime state */
+    int64_t tick;                         /* ticks since the first kaf_ctrl_step() */
+    double start_pose[KAF_N_JOINTS];      /* pose measured at the first tick */
+    double approach_time;                 /* s */
+    int32_t prev_counts[KAF_N_JOINTS];
+    double integ[KAF_N_MOTORS];           /* PI integrals of the error (rad s) */
+    double i_filt[KAF_N_MOTORS];          /* low-passed currents (A) */
+    double obs[KAF_N_MOTORS];             /* back-EMF observer angles (rad) */
+    int32_t pwm_prev[KAF_N_MOTORS];       /* last tick's PWM (the voltage applied since) */
+    uint32_t trip;                        /* latched trip bits (0 while healthy) */
+} KafController;
+
+/* Validate *params and (re)initialise *ctrl. Returns KAF_OK, or KAF_EPARAM with a message in
+ * msg (NUL-terminated, truncated to n bytes; msg may be NULL) of the form
+ *     "<name> = <value> is not allowed: <allowed values>"
+ * for the first invalid parameter; *ctrl is then tripped with TRIP_PARAM. */
+int kaf_ctrl_init(KafController *ctrl, const KafCtrlParams *params, char *msg, size_t n);
+
+/* One controller tick: decode, reference, safety checks, PI loops. Never fails. */
+void kaf_ctrl_step(KafController *ctrl, const KafCtrlInputs *in, KafCtrlOutputs *out);
+
+/* Layout checks for foreign-function mirrors (ctypes): sizeof of the public structs. */
+uint32_t kaf_ctrl_sizeof_params(void);
+uint32_t kaf_ctrl_sizeof_inputs(void);
+uint32_t kaf_ctrl_sizeof_outputs(void);
+uint32_t kaf_ctrl_sizeof_controller(void);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* KAF_CTRL_H */

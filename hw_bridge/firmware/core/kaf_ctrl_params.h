@@ -1,0 +1,415 @@
+/* kaf_ctrl_params.h -- parameters of the kafsim controller core.
+ *
+ * GENERATED from hw_bridge/firmware/controller_params.py: do not edit by hand.
+ * Regenerate with `python -m hw_bridge.firmware.controller_params`.
+ *
+ * KafCtrlParams holds every parameter; KAF_CTRL_PARAM_TABLE(X) lists them as
+ * X(type, name, unit, default, min, max) with type D (double) or I (int32_t) and
+ * min/max inclusive. kaf_ctrl.c expands the table into kaf_ctrl_default_params(),
+ * the range checks of kaf_ctrl_init() and kaf_ctrl_param_info().
+ */
+#ifndef KAF_CTRL_PARAMS_H
+#define KAF_CTRL_PARAMS_H
+
+#include <stdint.h>
+
+#ifdef __cplusplus
+extern "C" {
+#endif
+
+/* values of the parameter `mode` */
+#define KAF_MODE_CPM 0
+#define KAF_MODE_SINE 1
+
+#define KAF_CTRL_N_PARAMS 90
+
+typedef struct KafCtrlParams {
+    /* --- Timing and mode --- */
+    int32_t mode;
+        /* [-] default 0, range [0, 1]: reference mode: 0 = cpm (passive assistance: isokinetic
+           ramps with dwells, sec. 4.2/5.3), 1 = sine (eq. 17) */
+    double  tick_s;
+        /* [s] default 0.001, range [1e-05, 0.1]: controller tick (sample time of all loops); time
+           is t = k*tick_s from the tick counter */
+    int32_t n_cycles;
+        /* [-] default 3, range [0, 1000000]: number of training cycles (cpm) or periods (sine);
+           afterwards the reference holds and the FINISHED status bit is set */
+    /* --- Reference: cpm (passive assistance, sec. 4.2 and 5.3) --- */
+    double  ramp_time;
+        /* [s] default 7.5, range [0.01, 3600]: duration of each isokinetic (constant-speed) ramp
+           between state A and state B */
+    double  dwell_time;
+        /* [s] default 2.5, range [0, 3600]: rest at each state for muscle relaxation (also once at
+           A after the approach) */
+    double  theta_flexed;
+        /* [rad] default 0, range [-6.28319, 6.28319]: state A knee F/E: knee flexed (0 deg, sec.
+           4.2) */
+    double  theta_extended;
+        /* [rad] default 1.39626 (80 deg), range [-6.28319, 6.28319]: state B knee F/E: knee
+           extended (80 deg, sec. 4.2) */
+    double  phi_inversion;
+        /* [rad] default 0.349066 (20 deg), range [-6.28319, 6.28319]: state A A/A: ankle-foot
+           inversion (+20 deg, sec. 5.2) */
+    double  phi_eversion;
+        /* [rad] default -0.349066 (-20 deg), range [-6.28319, 6.28319]: state B A/A: ankle-foot
+           eversion (-20 deg, sec. 5.2) */
+    double  rom_scale_start;
+        /* [-] default 1, range [0, 1]: ROM growth (sec. 4.2): amplitude of cycle 0, s_k = min(1,
+           rom_scale_start + k*rom_scale_step), about state A for theta and about 0 for phi */
+    double  rom_scale_step;
+        /* [-] default 0, range [0, 1]: ROM growth: amplitude increase per cycle */
+    double  eq18_psi_gain;
+        /* [-] default 0.818, range [-10, 10]: eq. 18: psi = eq18_psi_gain*phi (rad/rad), used for
+           the psi reference and its session ROM */
+    double  eq18_alpha_gain;
+        /* [-] default -0.943, range [-10, 10]: eq. 18: alpha = eq18_alpha_gain*phi +
+           eq18_alpha_offset (rad/rad) */
+    double  eq18_alpha_offset;
+        /* [rad] default -0.08 (-4.58366 deg), range [-3.14159, 3.14159]: eq. 18: alpha offset (rad)
+           */
+    double  approach_speed_min;
+        /* [rad/s] default 0.05, range [0.0001, 10]: floor of the per-joint speed used to time the
+           approach ramp (only matters when a joint does not move in cycle 0; the defaults give
+           0.186 rad/s theta, 0.093 rad/s phi) */
+    /* --- Reference: sine (eq. 17) --- */
+    double  sine_period;
+        /* [s] default 15, range [0.1, 3600]: period T of eq. 17 */
+    double  sine_theta_amp;
+        /* [rad] default 0.785398 (45 deg), range [-6.28319, 6.28319]: eq. 17: theta =
+           sine_theta_amp*(1 - cos(2 pi t/T)) (45 deg) */
+    double  sine_phi_amp;
+        /* [rad] default 0.261799 (15 deg), range [-6.28319, 6.28319]: eq. 17: phi =
+           sine_phi_amp*cos(2 pi t/T) (15 deg) */
+    double  sine_alpha_amp;
+        /* [rad] default -0.349066 (-20 deg), range [-6.28319, 6.28319]: eq. 17: alpha =
+           sine_alpha_amp*cos(2 pi t/T) (-20 deg) */
+    double  sine_psi_amp;
+        /* [rad] default 0.174533 (10 deg), range [-6.28319, 6.28319]: eq. 17: psi =
+           sine_psi_amp*cos(2 pi t/T) (10 deg) */
+    /* --- PI loops (sec. 4.2 and 5.3; Figure 10) --- */
+    double  kp_theta;
+        /* [V/rad] default 120, range [0, 1e+06]: theta-PI proportional gain (paper simulation set,
+           sec. 4.2) */
+    double  ki_theta;
+        /* [V/(rad s)] default 60, range [0, 1e+06]: theta-PI integral gain (paper simulation set,
+           sec. 4.2) */
+    double  kp_phi;
+        /* [V/rad] default 4000, range [0, 1e+06]: phi-PI proportional gain (paper simulation set,
+           sec. 4.2) */
+    double  ki_phi;
+        /* [V/(rad s)] default 60, range [0, 1e+06]: phi-PI integral gain (paper simulation set,
+           sec. 4.2) */
+    double  kp_alpha;
+        /* [V/rad] default 600, range [0, 1e+06]: alpha-PI proportional gain (paper simulation set,
+           sec. 4.2) */
+    double  ki_alpha;
+        /* [V/(rad s)] default 80, range [0, 1e+06]: alpha-PI integral gain (paper simulation set,
+           sec. 4.2) */
+    double  supply_voltage;
+        /* [V] default 12, range [0.1, 100]: motor supply; the PI output saturates at
+           +-supply_voltage and maps to +-pwm_max */
+    int32_t pwm_max;
+        /* [-] default 4095, range [1, 65535]: PWM full scale (Arduino Due 12-bit PWM) */
+    /* --- Encoders (HEDS-9700, sec. 3) --- */
+    int32_t counts_per_rev;
+        /* [counts] default 800, range [1, 10000000]: counts per encoder-shaft revolution: 200
+           pulses x4 quadrature decoding */
+    double  enc_gear_theta;
+        /* [-] default 1, range [0.001, 10000]: encoder-shaft revolutions per theta revolution (phi:
+           encoder on the motor/pinion shaft, divided by 7.5, sec. 3) */
+    double  enc_gear_phi;
+        /* [-] default 7.5, range [0.001, 10000]: encoder-shaft revolutions per phi revolution (phi:
+           encoder on the motor/pinion shaft, divided by 7.5, sec. 3) */
+    double  enc_gear_alpha;
+        /* [-] default 1, range [0.001, 10000]: encoder-shaft revolutions per alpha revolution (phi:
+           encoder on the motor/pinion shaft, divided by 7.5, sec. 3) */
+    double  enc_gear_psi;
+        /* [-] default 1, range [0.001, 10000]: encoder-shaft revolutions per psi revolution (phi:
+           encoder on the motor/pinion shaft, divided by 7.5, sec. 3) */
+    int32_t enc_sign_theta;
+        /* [-] default 1, range [-1, 1]: theta counting direction: +1 or -1 (0 is rejected) */
+    int32_t enc_sign_phi;
+        /* [-] default 1, range [-1, 1]: phi counting direction: +1 or -1 (0 is rejected) */
+    int32_t enc_sign_alpha;
+        /* [-] default 1, range [-1, 1]: alpha counting direction: +1 or -1 (0 is rejected) */
+    int32_t enc_sign_psi;
+        /* [-] default 1, range [-1, 1]: psi counting direction: +1 or -1 (0 is rejected) */
+    int32_t index_offset_theta;
+        /* [counts] default 0, range [-1000000000, 1000000000]: theta counter value at angle 0 */
+    int32_t index_offset_phi;
+        /* [counts] default 0, range [-1000000000, 1000000000]: phi counter value at angle 0 */
+    int32_t index_offset_alpha;
+        /* [counts] default 0, range [-1000000000, 1000000000]: alpha counter value at angle 0 */
+    int32_t index_offset_psi;
+        /* [counts] default 0, range [-1000000000, 1000000000]: psi counter value at angle 0 */
+    /* --- Current sensors (ACS712 into the Due's ADC, sec. 5.1) --- */
+    int32_t adc_bits;
+        /* [bits] default 12, range [1, 24]: ADC resolution: v_adc = code*adc_vref/2^adc_bits */
+    double  adc_vref;
+        /* [V] default 3.3, range [0.1, 10]: ADC reference voltage */
+    double  adc_divider_theta;
+        /* [-] default 0.666667, range [0.01, 1]: theta voltage divider between sensor and ADC:
+           v_adc = divider*v_sensor (5 V ACS712 through 2:3 into the 3.3 V ADC) */
+    double  adc_divider_phi;
+        /* [-] default 0.666667, range [0.01, 1]: phi voltage divider between sensor and ADC: v_adc
+           = divider*v_sensor (5 V ACS712 through 2:3 into the 3.3 V ADC) */
+    double  adc_divider_alpha;
+        /* [-] default 0.666667, range [0.01, 1]: alpha voltage divider between sensor and ADC:
+           v_adc = divider*v_sensor (5 V ACS712 through 2:3 into the 3.3 V ADC) */
+    double  cs_offset_theta;
+        /* [V] default 2.5, range [0, 10]: theta current-sensor output at zero current */
+    double  cs_offset_phi;
+        /* [V] default 2.5, range [0, 10]: phi current-sensor output at zero current */
+    double  cs_offset_alpha;
+        /* [V] default 2.5, range [0, 10]: alpha current-sensor output at zero current */
+    double  cs_sensitivity_theta;
+        /* [V/A] default 0.1, range [0.0001, 10]: theta current-sensor sensitivity (ACS712-20A
+           0.100, ACS712-05B 0.185) */
+    double  cs_sensitivity_phi;
+        /* [V/A] default 0.185, range [0.0001, 10]: phi current-sensor sensitivity (ACS712-20A
+           0.100, ACS712-05B 0.185) */
+    double  cs_sensitivity_alpha;
+        /* [V/A] default 0.185, range [0.0001, 10]: alpha current-sensor sensitivity (ACS712-20A
+           0.100, ACS712-05B 0.185) */
+    double  current_filter_fc;
+        /* [Hz] default 1.6, range [0.001, 1000]: cut-off of the first-order low-pass on the
+           currents for the torque estimate (sec. 5.1); exact discretisation a = exp(-2 pi fc
+           tick_s) */
+    /* --- Motors and drivers (placeholders; sec. 5.1) --- */
+    double  kt_theta;
+        /* [N m/A] default 0.5, range [0.0001, 1000]: theta-motor torque constant at the gear-motor
+           output (= back-EMF constant Ke in V s/rad) */
+    double  kt_phi;
+        /* [N m/A] default 3, range [0.0001, 1000]: phi-motor torque constant at the gear-motor
+           output (= back-EMF constant Ke in V s/rad) */
+    double  kt_alpha;
+        /* [N m/A] default 6, range [0.0001, 1000]: alpha-motor torque constant at the gear-motor
+           output (= back-EMF constant Ke in V s/rad) */
+    double  trans_ratio_theta;
+        /* [-] default 10, range [0.001, 10000]: theta transmission ratio N from gear-motor output
+           to joint (theta cable 1:10, phi pinion-gear 1:7.5, alpha direct) */
+    double  trans_ratio_phi;
+        /* [-] default 7.5, range [0.001, 10000]: phi transmission ratio N from gear-motor output to
+           joint (theta cable 1:10, phi pinion-gear 1:7.5, alpha direct) */
+    double  trans_ratio_alpha;
+        /* [-] default 1, range [0.001, 10000]: alpha transmission ratio N from gear-motor output to
+           joint (theta cable 1:10, phi pinion-gear 1:7.5, alpha direct) */
+    double  r_theta;
+        /* [ohm] default 0.6, range [0, 100000]: theta-motor terminal resistance */
+    double  r_phi;
+        /* [ohm] default 108, range [0, 100000]: phi-motor terminal resistance */
+    double  r_alpha;
+        /* [ohm] default 10.3, range [0, 100000]: alpha-motor terminal resistance */
+    double  driver_drop;
+        /* [V] default 1.8, range [0, 10]: L298 voltage drop: applied voltage =
+           command*(supply_voltage - driver_drop)/supply_voltage */
+    /* --- Safety --- */
+    int32_t check_robot_rom;
+        /* [-] default 1, range [0, 1]: 1 = trip when a measured angle leaves the robot ROM */
+    int32_t check_session_rom;
+        /* [-] default 1, range [0, 1]: 1 = trip when a measured angle leaves the session ROM
+           (reference envelope + margin) */
+    int32_t check_tracking;
+        /* [-] default 1, range [0, 1]: 1 = trip when |ref - angle| of an actuated joint exceeds its
+           track_err_max */
+    int32_t check_encoder_jump;
+        /* [-] default 1, range [0, 1]: 1 = trip when a counter moves more than the max joint speed
+           allows in one tick */
+    int32_t check_encoder_stuck;
+        /* [-] default 1, range [0, 1]: 1 = trip when the back-EMF observer disagrees with the
+           encoder (stuck/slipping encoder) */
+    double  rom_min_theta;
+        /* [rad] default -0.872665 (-50 deg), range [-6.28319, 6.28319]: robot ROM lower limit of
+           theta (-50 deg, sec. 3) */
+    double  rom_max_theta;
+        /* [rad] default 1.5708 (90 deg), range [-6.28319, 6.28319]: robot ROM upper limit of theta
+           (90 deg, sec. 3) */
+    double  rom_min_phi;
+        /* [rad] default -1.0472 (-60 deg), range [-6.28319, 6.28319]: robot ROM lower limit of phi
+           (-60 deg, sec. 3) */
+    double  rom_max_phi;
+        /* [rad] default 1.0472 (60 deg), range [-6.28319, 6.28319]: robot ROM upper limit of phi
+           (60 deg, sec. 3) */
+    double  rom_min_alpha;
+        /* [rad] default -1.22173 (-70 deg), range [-6.28319, 6.28319]: robot ROM lower limit of
+           alpha (-70 deg, sec. 3) */
+    double  rom_max_alpha;
+        /* [rad] default 1.0472 (60 deg), range [-6.28319, 6.28319]: robot ROM upper limit of alpha
+           (60 deg, sec. 3) */
+    double  rom_min_psi;
+        /* [rad] default -0.872665 (-50 deg), range [-6.28319, 6.28319]: robot ROM lower limit of
+           psi (-50 deg, sec. 3) */
+    double  rom_max_psi;
+        /* [rad] default 0.872665 (50 deg), range [-6.28319, 6.28319]: robot ROM upper limit of psi
+           (50 deg, sec. 3) */
+    double  session_margin_theta;
+        /* [rad] default 0.174533 (10 deg), range [0, 6.28319]: margin of the session ROM of theta
+           around the envelope of the reference states (10 deg) */
+    double  session_margin_phi;
+        /* [rad] default 0.174533 (10 deg), range [0, 6.28319]: margin of the session ROM of phi
+           around the envelope of the reference states (10 deg) */
+    double  session_margin_alpha;
+        /* [rad] default 0.174533 (10 deg), range [0, 6.28319]: margin of the session ROM of alpha
+           around the envelope of the reference states (10 deg) */
+    double  session_margin_psi;
+        /* [rad] default 0.174533 (10 deg), range [0, 6.28319]: margin of the session ROM of psi
+           around the envelope of the reference states (10 deg) */
+    double  track_err_max_theta;
+        /* [rad] default 0.261799 (15 deg), range [0.0001, 6.28319]: maximum tracking error |ref -
+           angle| of theta (15 deg) */
+    double  track_err_max_phi;
+        /* [rad] default 0.261799 (15 deg), range [0.0001, 6.28319]: maximum tracking error |ref -
+           angle| of phi (15 deg) */
+    double  track_err_max_alpha;
+        /* [rad] default 0.261799 (15 deg), range [0.0001, 6.28319]: maximum tracking error |ref -
+           angle| of alpha (15 deg) */
+    double  enc_max_speed;
+        /* [rad/s] default 6, range [0.01, 1000]: max plausible joint speed; max_counts_per_tick =
+           max(1, ceil(enc_max_speed*tick_s*counts_per_rev*enc_gear/(2 pi))) per joint */
+    double  stuck_gain_theta;
+        /* [1/s] default 1, range [0, 10000]: theta observer correction gain L toward the encoder
+           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
+           (to be tuned in closed loop) */
+    double  stuck_gain_phi;
+        /* [1/s] default 1, range [0, 10000]: phi observer correction gain L toward the encoder
+           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
+           (to be tuned in closed loop) */
+    double  stuck_gain_alpha;
+        /* [1/s] default 1, range [0, 10000]: alpha observer correction gain L toward the encoder
+           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
+           (to be tuned in closed loop) */
+    double  stuck_threshold_theta;
+        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: theta trip threshold on
+           |observer - encoder angle|; must exceed the residual that model error causes in a
+           fault-free session (to be tuned in closed loop) */
+    double  stuck_threshold_phi;
+        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: phi trip threshold on
+           |observer - encoder angle|; must exceed the residual that model error causes in a
+           fault-free session (to be tuned in closed loop) */
+    double  stuck_threshold_alpha;
+        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: alpha trip threshold on
+           |observer - encoder angle|; must exceed the residual that model error causes in a
+           fault-free session (to be tuned in closed loop) */
+} KafCtrlParams;
+
+/* X(type, name, unit, default, min, max) */
+#define KAF_CTRL_PARAM_TABLE(X) \
+    X(I, mode, "-", 0, 0.0, 1.0) \
+    X(D, tick_s, "s", 0.001, 1e-05, 0.1) \
+    X(I, n_cycles, "-", 3, 0.0, 1000000.0) \
+    X(D, ramp_time, "s", 7.5, 0.01, 3600.0) \
+    X(D, dwell_time, "s", 2.5, 0.0, 3600.0) \
+    X(D, theta_flexed, "rad", 0.0, -6.283185307179586, 6.283185307179586) \
+    X(D, theta_extended, "rad", 1.3962634015954636, -6.283185307179586, 6.283185307179586) \
+    X(D, phi_inversion, "rad", 0.3490658503988659, -6.283185307179586, 6.283185307179586) \
+    X(D, phi_eversion, "rad", -0.3490658503988659, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_scale_start, "-", 1.0, 0.0, 1.0) \
+    X(D, rom_scale_step, "-", 0.0, 0.0, 1.0) \
+    X(D, eq18_psi_gain, "-", 0.818, -10.0, 10.0) \
+    X(D, eq18_alpha_gain, "-", -0.943, -10.0, 10.0) \
+    X(D, eq18_alpha_offset, "rad", -0.08, -3.141592653589793, 3.141592653589793) \
+    X(D, approach_speed_min, "rad/s", 0.05, 0.0001, 10.0) \
+    X(D, sine_period, "s", 15.0, 0.1, 3600.0) \
+    X(D, sine_theta_amp, "rad", 0.7853981633974483, -6.283185307179586, 6.283185307179586) \
+    X(D, sine_phi_amp, "rad", 0.2617993877991494, -6.283185307179586, 6.283185307179586) \
+    X(D, sine_alpha_amp, "rad", -0.3490658503988659, -6.283185307179586, 6.283185307179586) \
+    X(D, sine_psi_amp, "rad", 0.17453292519943295, -6.283185307179586, 6.283185307179586) \
+    X(D, kp_theta, "V/rad", 120.0, 0.0, 1000000.0) \
+    X(D, ki_theta, "V/(rad s)", 60.0, 0.0, 1000000.0) \
+    X(D, kp_phi, "V/rad", 4000.0, 0.0, 1000000.0) \
+    X(D, ki_phi, "V/(rad s)", 60.0, 0.0, 1000000.0) \
+    X(D, kp_alpha, "V/rad", 600.0, 0.0, 1000000.0) \
+    X(D, ki_alpha, "V/(rad s)", 80.0, 0.0, 1000000.0) \
+    X(D, supply_voltage, "V", 12.0, 0.1, 100.0) \
+    X(I, pwm_max, "-", 4095, 1.0, 65535.0) \
+    X(I, counts_per_rev, "counts", 800, 1.0, 10000000.0) \
+    X(D, enc_gear_theta, "-", 1.0, 0.001, 10000.0) \
+    X(D, enc_gear_phi, "-", 7.5, 0.001, 10000.0) \
+    X(D, enc_gear_alpha, "-", 1.0, 0.001, 10000.0) \
+    X(D, enc_gear_psi, "-", 1.0, 0.001, 10000.0) \
+    X(I, enc_sign_theta, "-", 1, -1.0, 1.0) \
+    X(I, enc_sign_phi, "-", 1, -1.0, 1.0) \
+    X(I, enc_sign_alpha, "-", 1, -1.0, 1.0) \
+    X(I, enc_sign_psi, "-", 1, -1.0, 1.0) \
+    X(I, index_offset_theta, "counts", 0, -1000000000.0, 1000000000.0) \
+    X(I, index_offset_phi, "counts", 0, -1000000000.0, 1000000000.0) \
+    X(I, index_offset_alpha, "counts", 0, -1000000000.0, 1000000000.0) \
+    X(I, index_offset_psi, "counts", 0, -1000000000.0, 1000000000.0) \
+    X(I, adc_bits, "bits", 12, 1.0, 24.0) \
+    X(D, adc_vref, "V", 3.3, 0.1, 10.0) \
+    X(D, adc_divider_theta, "-", 0.6666666666666666, 0.01, 1.0) \
+    X(D, adc_divider_phi, "-", 0.6666666666666666, 0.01, 1.0) \
+    X(D, adc_divider_alpha, "-", 0.6666666666666666, 0.01, 1.0) \
+    X(D, cs_offset_theta, "V", 2.5, 0.0, 10.0) \
+    X(D, cs_offset_phi, "V", 2.5, 0.0, 10.0) \
+    X(D, cs_offset_alpha, "V", 2.5, 0.0, 10.0) \
+    X(D, cs_sensitivity_theta, "V/A", 0.1, 0.0001, 10.0) \
+    X(D, cs_sensitivity_phi, "V/A", 0.185, 0.0001, 10.0) \
+    X(D, cs_sensitivity_alpha, "V/A", 0.185, 0.0001, 10.0) \
+    X(D, current_filter_fc, "Hz", 1.6, 0.001, 1000.0) \
+    X(D, kt_theta, "N m/A", 0.5, 0.0001, 1000.0) \
+    X(D, kt_phi, "N m/A", 3.0, 0.0001, 1000.0) \
+    X(D, kt_alpha, "N m/A", 6.0, 0.0001, 1000.0) \
+    X(D, trans_ratio_theta, "-", 10.0, 0.001, 10000.0) \
+    X(D, trans_ratio_phi, "-", 7.5, 0.001, 10000.0) \
+    X(D, trans_ratio_alpha, "-", 1.0, 0.001, 10000.0) \
+    X(D, r_theta, "ohm", 0.6, 0.0, 100000.0) \
+    X(D, r_phi, "ohm", 108.0, 0.0, 100000.0) \
+    X(D, r_alpha, "ohm", 10.3, 0.0, 100000.0) \
+    X(D, driver_drop, "V", 1.8, 0.0, 10.0) \
+    X(I, check_robot_rom, "-", 1, 0.0, 1.0) \
+    X(I, check_session_rom, "-", 1, 0.0, 1.0) \
+    X(I, check_tracking, "-", 1, 0.0, 1.0) \
+    X(I, check_encoder_jump, "-", 1, 0.0, 1.0) \
+    X(I, check_encoder_stuck, "-", 1, 0.0, 1.0) \
+    X(D, rom_min_theta, "rad", -0.8726646259971648, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_max_theta, "rad", 1.5707963267948966, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_min_phi, "rad", -1.0471975511965976, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_max_phi, "rad", 1.0471975511965976, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_min_alpha, "rad", -1.2217304763960306, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_max_alpha, "rad", 1.0471975511965976, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_min_psi, "rad", -0.8726646259971648, -6.283185307179586, 6.283185307179586) \
+    X(D, rom_max_psi, "rad", 0.8726646259971648, -6.283185307179586, 6.283185307179586) \
+    X(D, session_margin_theta, "rad", 0.17453292519943295, 0.0, 6.283185307179586) \
+    X(D, session_margin_phi, "rad", 0.17453292519943295, 0.0, 6.283185307179586) \
+    X(D, session_margin_alpha, "rad", 0.17453292519943295, 0.0, 6.283185307179586) \
+    X(D, session_margin_psi, "rad", 0.17453292519943295, 0.0, 6.283185307179586) \
+    X(D, track_err_max_theta, "rad", 0.2617993877991494, 0.0001, 6.283185307179586) \
+    X(D, track_err_max_phi, "rad", 0.2617993877991494, 0.0001, 6.283185307179586) \
+    X(D, track_err_max_alpha, "rad", 0.2617993877991494, 0.0001, 6.283185307179586) \
+    X(D, enc_max_speed, "rad/s", 6.0, 0.01, 1000.0) \
+    X(D, stuck_gain_theta, "1/s", 1.0, 0.0, 10000.0) \
+    X(D, stuck_gain_phi, "1/s", 1.0, 0.0, 10000.0) \
+    X(D, stuck_gain_alpha, "1/s", 1.0, 0.0, 10000.0) \
+    X(D, stuck_threshold_theta, "rad", 0.15, 0.0001, 6.283185307179586) \
+    X(D, stuck_threshold_phi, "rad", 0.15, 0.0001, 6.283185307179586) \
+    X(D, stuck_threshold_alpha, "rad", 0.15, 0.0001, 6.283185307179586) \
+    /* end of KAF_CTRL_PARAM_TABLE */
+
+/* Type of a parameter in KafCtrlParamInfo. */
+#define KAF_PARAM_DOUBLE 0
+#define KAF_PARAM_INT32 1
+
+/* One row of the parameter table (see kaf_ctrl_param_info()). */
+typedef struct KafCtrlParamInfo {
+    const char *name;
+    const char *unit;
+    int32_t type;          /* KAF_PARAM_DOUBLE or KAF_PARAM_INT32 */
+    uint32_t offset;       /* offsetof(KafCtrlParams, name) */
+    double default_value;
+    double min;            /* inclusive */
+    double max;            /* inclusive */
+} KafCtrlParamInfo;
+
+/* Fill *p with the defaults of the table. */
+void kaf_ctrl_default_params(KafCtrlParams *p);
+/* Number of parameters (KAF_CTRL_N_PARAMS) and row i of the table (NULL if out of
+ * range): lets a wrapper (FMU, serial protocol) set parameters by name or index. */
+int32_t kaf_ctrl_param_count(void);
+const KafCtrlParamInfo *kaf_ctrl_param_info(int32_t i);
+
+#ifdef __cplusplus
+}
+#endif
+
+#endif /* KAF_CTRL_PARAMS_H */

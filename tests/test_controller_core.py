@@ -1,0 +1,621 @@
+"""Tests of the C controller core (hw_bridge/firmware/core) through its ctypes binding.
+
+Paper: Alipour et al., sec. 4.2 / 5.1-5.3, eq. 17 and eq. 18. All tests are fast (the core runs
+a tick in a few microseconds); the closed-loop ones use a small DC-motor model written here.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import math
+import re
+import subprocess
+from decimal import ROUND_HALF_UP, Decimal
+
+import numpy as np
+import pytest
+
+from fmus.native import _compiler
+from hw_bridge.firmware import controller_params as cp
+from hw_bridge.firmware.core_binding import (CORE_DIR, PHASE, STATUS, ControllerCore,
+                                             CoreParamError, KafCtrlInputs, KafCtrlOutputs,
+                                             KafCtrlParams, library, status_names)
+from orchestrator.errors import InputError
+
+D = math.radians
+TWO_PI = 2 * math.pi
+CHECKS = ("check_robot_rom", "check_session_rom", "check_tracking", "check_encoder_jump",
+          "check_encoder_stuck")
+NO_CHECKS = dict.fromkeys(CHECKS, 0)
+ADC_ZERO = [2069, 2069, 2069]  # ~0 A on all three sensors (2.5 V through the 2:3 divider)
+GEAR = {"theta": 1.0, "phi": 7.5, "alpha": 1.0, "psi": 1.0}
+
+
+def only(check: str, **extra) -> dict:
+    return {**NO_CHECKS, check: 1, **extra}
+
+
+def counts_of(angles, params=cp.DEFAULTS) -> list[int]:
+    """Encoder counts (index offset 0, sign +1) nearest to the joint angles (rad)."""
+    return [round(a * params["counts_per_rev"] * params[f"enc_gear_{j}"] / TWO_PI)
+            for a, j in zip(angles, cp.JOINTS)]
+
+
+def angles_of(counts, params=cp.DEFAULTS) -> list[float]:
+    return [(c - params[f"index_offset_{j}"]) * params[f"enc_sign_{j}"] * TWO_PI
+            / (params["counts_per_rev"] * params[f"enc_gear_{j}"])
+            for c, j in zip(counts, cp.JOINTS)]
+
+
+def run(core: ControllerCore, counts_fn, n: int, adc=ADC_ZERO) -> list[dict]:
+    """Step ``n`` ticks; ``counts_fn(k, last_out)`` gives the encoder counts of tick k."""
+    outs, last = [], None
+    for k in range(n):
+        last = core.step(counts_fn(k, last), adc)
+        outs.append(last)
+    return outs
+
+
+def arr(outs, key) -> np.ndarray:
+    return np.array([o[key] for o in outs])
+
+
+def eq18(phi, p=cp.DEFAULTS):
+    return p["eq18_alpha_gain"] * phi + p["eq18_alpha_offset"], p["eq18_psi_gain"] * phi
+
+
+def state_a(p=cp.DEFAULTS, s=1.0):
+    phi = s * p["phi_inversion"]
+    return [p["theta_flexed"], phi, *eq18(phi, p)]
+
+
+def state_b(p=cp.DEFAULTS, s=1.0):
+    phi = s * p["phi_eversion"]
+    th = p["theta_flexed"] + s * (p["theta_extended"] - p["theta_flexed"])
+    return [th, phi, *eq18(phi, p)]
+
+
+# ---------------------------------------------------------------------------------------------
+# one table, generated files, clean build
+def test_generated_header_and_doc_table_are_up_to_date():
+    assert cp.stale_files() == [], "run: python -m hw_bridge.firmware.controller_params"
+
+
+def test_c_table_matches_python_table():
+    lib = library()  # also checks sizes and every field offset against the ctypes mirror
+    assert lib.kaf_ctrl_param_count() == len(cp.PARAMS)
+    for i, p in enumerate(cp.PARAMS):
+        info = lib.kaf_ctrl_param_info(i).contents
+        assert info.name.decode() == p.name and info.unit.decode() == p.unit
+        assert (info.default_value, info.min, info.max) == (p.default, p.lo, p.hi)
+        assert info.type == (0 if p.ctype == "double" else 1)
+    assert not lib.kaf_ctrl_param_info(len(cp.PARAMS))
+    c_defaults = KafCtrlParams()
+    lib.kaf_ctrl_default_params(ctypes.byref(c_defaults))
+    assert {p.name: getattr(c_defaults, p.name) for p in cp.PARAMS} == cp.DEFAULTS
+
+
+def test_paper_defaults_and_experiment_preset():
+    d = cp.DEFAULTS
+    assert [d[f"{k}_{j}"] for j in cp.MOTORS for k in ("kp", "ki")] == [120, 60, 4000, 60, 600, 80]
+    assert (d["counts_per_rev"], d["enc_gear_phi"], d["pwm_max"], d["tick_s"]) == \
+        (800, 7.5, 4095, 1e-3)
+    core = ControllerCore(preset="experiment")
+    assert [core.params[f"{k}_{j}"] for j in cp.MOTORS for k in ("kp", "ki")] == \
+        [60, 30, 2000, 30, 150, 20]
+
+
+def test_core_compiles_strictly(tmp_path):
+    src = CORE_DIR / "kaf_ctrl.c"
+    cmd = [_compiler(), "-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2",
+           f"-I{CORE_DIR}", "-c", str(src), "-o", str(tmp_path / "kaf_ctrl.o")]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    assert proc.returncode == 0, proc.stderr
+    assert proc.stderr == ""
+
+
+def test_status_bits_match_header():
+    text = (CORE_DIR / "kaf_ctrl.h").read_text()
+    bits = {m[1]: 1 << int(m[2])
+            for m in re.finditer(r"#define KAF_ST_(\w+) \(1u << (\d+)\)", text)}
+    shift = int(re.search(r"#define KAF_ST_JOINT_SHIFT (\d+)", text)[1])
+    joints = {f"JOINT_{j.upper()}": 1 << (shift + i) for i, j in enumerate(cp.JOINTS)}
+    assert {**bits, **joints} == STATUS
+    phases = {m[1].lower(): int(m[2]) for m in re.finditer(r"#define KAF_PHASE_(\w+) (\d+)u", text)}
+    assert phases == PHASE
+
+
+# ---------------------------------------------------------------------------------------------
+# decoding and current sensing
+def test_decoding_with_phi_gear_sign_and_index_offset():
+    p = {**NO_CHECKS, "index_offset_phi": 100, "enc_sign_alpha": -1, "index_offset_psi": -5}
+    core = ControllerCore(p)
+    out = core.step([200, 100 + 6000, 400, -5 + 100], ADC_ZERO)
+    # theta: 200 of 800 counts = 90 deg; phi: 6000 motor-shaft counts = 7.5 turns / 7.5 = 1 turn
+    assert out["angle"] == pytest.approx([math.pi / 2, TWO_PI, -math.pi, TWO_PI / 8], abs=1e-15)
+    out = core.step([-1, 99, 0, -5], ADC_ZERO)
+    assert out["angle"][:2] == pytest.approx([-TWO_PI / 800, -TWO_PI / 6000], abs=1e-15)
+
+
+def test_adc_to_current_and_filtered_torque_estimate():
+    p = cp.DEFAULTS
+    core = ControllerCore(NO_CHECKS)
+    sens = [p[f"cs_sensitivity_{m}"] for m in cp.MOTORS]
+
+    def amps(code, m):
+        return (code * 3.3 / 4096 / (2 / 3) - 2.5) / sens[m]
+
+    codes0, codes1 = [2069, 2069, 2069], [3000, 1500, 2500]
+    out = core.step([0, 0, 0, 0], codes0)
+    assert out["current"] == pytest.approx([amps(2069, m) for m in range(3)], rel=1e-12)
+    # code 3000: 2.4170 V at the ADC, 3.6255 V at the sensor, 1.1255 V / 0.1 V/A (ACS712-20A)
+    assert core.step([0, 0, 0, 0], [3000, 3000, 3000])["current"] == pytest.approx(
+        [11.2548828125, 11.2548828125 / 1.85, 11.2548828125 / 1.85], rel=1e-12)
+    core = ControllerCore(NO_CHECKS)
+    out = core.step([0, 0, 0, 0], codes0)
+    a = math.exp(-TWO_PI * 1.6 * 1e-3)  # sec. 5.1: 1.6 Hz, exact discretisation
+    i_f = [amps(2069, m) for m in range(3)]  # the filter starts at the first sample
+    ktn = [p[f"kt_{m}"] * p[f"trans_ratio_{m}"] for m in cp.MOTORS]
+    assert out["torque_est"] == pytest.approx([ktn[m] * i_f[m] for m in range(3)], rel=1e-12)
+    for _ in range(1000):
+        out = core.step([0, 0, 0, 0], codes1)
+        i_f = [a * i_f[m] + (1 - a) * amps(codes1[m], m) for m in range(3)]
+        assert out["torque_est"] == pytest.approx([ktn[m] * i_f[m] for m in range(3)], rel=1e-9)
+    # after 1 s, a 1.6 Hz first-order filter has covered 1 - exp(-2 pi 1.6) of the step
+    frac = (i_f[0] - amps(2069, 0)) / (amps(3000, 0) - amps(2069, 0))
+    assert frac == pytest.approx(1 - math.exp(-TWO_PI * 1.6), rel=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# reference generator
+def test_cpm_session_shape_from_rest():
+    """Approach from the zero pose, dwell at A, 3 isokinetic cycles A->B->A, hold A."""
+    p = cp.DEFAULTS
+    core = ControllerCore(NO_CHECKS)
+    n = 67_000
+    outs = run(core, lambda k, o: [0, 0, 0, 0], n)
+    ref, phase = arr(outs, "ref"), arr(outs, "phase")
+    cyc, st = arr(outs, "cycle"), arr(outs, "status")
+    t = np.arange(n) * 1e-3
+    v_theta, v_phi = D(80) / 7.5, D(40) / 7.5   # isokinetic speeds |A - B|/ramp_time
+    t_ap = max(0 / v_theta, D(20) / v_phi)     # = 3.75 s
+    assert t_ap == pytest.approx(3.75)
+    # approach: all four joints linear from the start pose (0) to state A
+    ap = t < t_ap - 1e-9
+    assert np.all(phase[ap] == PHASE["approach"]) and np.all(cyc[ap] == -1)
+    np.testing.assert_allclose(ref[ap], np.outer(t[ap] / t_ap, state_a()), atol=1e-12)
+    # then dwell at A, then cycles of 20 s: ramp 7.5, dwell 2.5, ramp 7.5, dwell 2.5
+    t0 = t_ap + 2.5
+    segs = [(t_ap, t0, "dwell", -1)]
+    for k in range(3):
+        c0 = t0 + 20 * k
+        segs += [(c0, c0 + 7.5, "ramp", k), (c0 + 7.5, c0 + 10, "dwell", k),
+                 (c0 + 10, c0 + 17.5, "ramp", k), (c0 + 17.5, c0 + 20, "dwell", k)]
+    segs.append((t0 + 60, t[-1] + 1, "finished", 3))
+    for a, b, ph, k in segs:
+        sel = (t > a + 1e-6) & (t < b - 1e-6)
+        assert np.all(phase[sel] == PHASE[ph]), (a, b, ph)
+        assert np.all(cyc[sel] == k)
+        assert np.all((st[sel] & STATUS["DWELL"] != 0) == (ph == "dwell"))
+        assert np.all((st[sel] & STATUS["FINISHED"] != 0) == (ph == "finished"))
+        assert np.all((st[sel] & STATUS["RUNNING"] != 0) == (ph != "finished"))
+        if ph == "ramp":  # isokinetic: constant speed, sign alternating A->B / B->A
+            d = np.diff(ref[sel], axis=0) / 1e-3
+            sgn = 1 if (a - t0) % 20 < 1 else -1
+            np.testing.assert_allclose(d[:, 0], sgn * v_theta, rtol=1e-6)
+            np.testing.assert_allclose(d[:, 1], -sgn * v_phi, rtol=1e-6)
+        if ph == "dwell":
+            at_b = (a - t0) % 20 == pytest.approx(7.5)
+            np.testing.assert_allclose(ref[sel], np.tile(state_b() if at_b else state_a(),
+                                                         (sel.sum(), 1)), atol=1e-12)
+    np.testing.assert_allclose(ref[-1], state_a(), atol=1e-12)  # hold A when finished
+    # eq. 18 after the approach: psi = 0.818 phi, alpha = -0.943 phi - 0.08
+    after = ~ap
+    np.testing.assert_allclose(ref[after, 3], 0.818 * ref[after, 1], atol=1e-12)
+    np.testing.assert_allclose(ref[after, 2], -0.943 * ref[after, 1] - 0.08, atol=1e-12)
+    # state values of the paper: theta 0..80 deg, phi +-20 deg
+    assert ref[:, 0].max() == pytest.approx(D(80)) and ref[:, 1].min() == pytest.approx(D(-20))
+    # a 60 s session after the approach and first dwell
+    assert np.argmax(phase == PHASE["finished"]) * 1e-3 == pytest.approx(t0 + 60, abs=1.5e-3)
+
+
+def test_approach_duration_is_slowest_joint_at_its_isokinetic_speed():
+    start_deg = [30.0, -10.0, 5.0, -3.0]
+    counts = counts_of([D(x) for x in start_deg])
+    core = ControllerCore(NO_CHECKS)
+    outs = run(core, lambda k, o: counts, 7000)
+    start = outs[0]["angle"]
+    assert outs[0]["ref"] == start  # the reference starts at the measured pose
+    a = state_a()
+    t_ap = max(abs(a[0] - start[0]) / (D(80) / 7.5), abs(a[1] - start[1]) / (D(40) / 7.5))
+    assert t_ap == pytest.approx(5.625, abs=0.01)  # phi: 30 deg at 5.33 deg/s
+    phase = arr(outs, "phase")
+    k_end = int(np.argmax(phase != PHASE["approach"]))
+    assert k_end == math.ceil(t_ap / 1e-3)
+    ref = arr(outs, "ref")
+    k = np.arange(k_end)
+    np.testing.assert_allclose(ref[:k_end], np.array(start) + np.outer(k * 1e-3 / t_ap,
+                                                                        np.subtract(a, start)),
+                               atol=1e-12)
+    assert phase[k_end] == PHASE["dwell"]
+
+
+def test_zero_approach_when_already_at_state_a():
+    p = {**NO_CHECKS, "phi_inversion": D(15), "phi_eversion": D(-15)}  # 250 phi counts: exact
+    a = state_a({**cp.DEFAULTS, **p})
+    counts = counts_of(a)
+    assert counts[:2] == [0, 250]
+    out = ControllerCore(p).step(counts, ADC_ZERO)
+    assert out["phase"] == PHASE["dwell"] and out["status"] & STATUS["DWELL"]
+    assert out["ref"] == pytest.approx(a, abs=1e-15)
+
+
+def test_rom_growth_scales_each_cycle():
+    p = {**NO_CHECKS, "rom_scale_start": 0.5, "rom_scale_step": 0.25, "n_cycles": 4,
+         "ramp_time": 1.0, "dwell_time": 0.5}
+    pp = {**cp.DEFAULTS, **p}
+    core = ControllerCore(p)
+    s0_speed_phi = D(20) / 1.0                         # cycle 0: phi +-10 deg in 1 s
+    t_ap = D(10) / s0_speed_phi                        # approach to A_0 (phi 10 deg)
+    n = int((t_ap + 0.5 + 4 * 3.0 + 1) / 1e-3)
+    outs = run(core, lambda k, o: [0, 0, 0, 0], n)
+    ref, cyc, phase = arr(outs, "ref"), arr(outs, "cycle"), arr(outs, "phase")
+    t = np.arange(n) * 1e-3
+    for k, s in enumerate([0.5, 0.75, 1.0, 1.0]):
+        c0 = t_ap + 0.5 + 3.0 * k
+        at_b = (t > c0 + 1.05) & (t < c0 + 1.45)      # dwell at B_k
+        at_a = (t > c0 + 2.55) & (t < c0 + 2.95)      # dwell at A_k
+        assert np.all(cyc[at_b] == k) and np.all(phase[at_b] == PHASE["dwell"])
+        np.testing.assert_allclose(ref[at_b][0], state_b(pp, s), atol=1e-12)
+        np.testing.assert_allclose(ref[at_a][0], state_a(pp, s), atol=1e-12)
+    assert np.abs(np.diff(ref, axis=0)).max() < D(80) / 1.0 * 1e-3 * 1.01  # continuous
+    assert ref[:, 0].max() == pytest.approx(D(80))
+
+
+def test_sine_mode_is_eq17():
+    p = {**NO_CHECKS, "mode": "sine", "n_cycles": 2}
+    # start exactly at eq. 17 at t = 0 in theta and phi (15 deg = 250 phi counts): no approach
+    counts = [0, 250, counts_of([0, 0, D(-20), 0])[2], counts_of([0, 0, 0, D(10)])[3]]
+    core = ControllerCore(p)
+    n = 31_000
+    outs = run(core, lambda k, o: counts, n)
+    t = np.arange(n) * 1e-3  # t = k*tick_s from the tick counter
+    c = np.cos(2 * np.pi * t / 15)
+    eq17 = np.stack([D(45) * (1 - c), D(15) * c, D(-20) * c, D(10) * c], axis=1)
+    ref, phase = arr(outs, "ref"), arr(outs, "phase")
+    moving = t < 30 - 1e-9
+    np.testing.assert_allclose(ref[moving], eq17[moving], atol=1e-12)
+    assert np.all(phase[moving] == PHASE["ramp"])
+    assert np.all(arr(outs, "cycle")[moving] == (t[moving] // 15).astype(int))
+    assert np.all(phase[~moving] == PHASE["finished"])
+    np.testing.assert_allclose(ref[-1], [0, D(15), D(-20), D(10)], atol=1e-12)
+    assert ref[:, 0].max() == pytest.approx(D(90), abs=1e-9)
+
+
+# ---------------------------------------------------------------------------------------------
+# PI loops
+def _round_half_away(x: float) -> int:
+    return int(Decimal(x).quantize(Decimal(1), rounding=ROUND_HALF_UP))  # exact in Decimal
+
+
+def pi_mirror(outs, p=cp.DEFAULTS):
+    """Re-compute voltage and PWM from the core's ref and angle (sec. 4.2 PI, in volts)."""
+    vmax, dt, pm = p["supply_voltage"], p["tick_s"], p["pwm_max"]
+    integ = [0.0, 0.0, 0.0]
+    volts, pwms = [], []
+    for o in outs:
+        vs, ws = [], []
+        for j, m in enumerate(cp.MOTORS):
+            kp, ki = p[f"kp_{m}"], p[f"ki_{m}"]
+            e = o["ref"][j] - o["angle"][j]
+            u_pre = kp * e + ki * integ[j]
+            if not ((u_pre >= vmax and e > 0) or (u_pre <= -vmax and e < 0)):
+                integ[j] += e * dt
+            u = min(vmax, max(-vmax, kp * e + ki * integ[j]))
+            vs.append(u)
+            ws.append(max(-pm, min(pm, _round_half_away(u / vmax * pm))))
+        volts.append(vs)
+        pwms.append(ws)
+    return np.array(volts), np.array(pwms)
+
+
+def test_pi_matches_python_recomputation():
+    def counts(k, o):  # encoder wandering around the approach ramp: in and out of saturation
+        s = math.sin(TWO_PI * k / 700)
+        return [round(30 * s), round(40 * math.sin(TWO_PI * k / 450)), round(12 * s) - 3, 0]
+
+    outs = run(ControllerCore(NO_CHECKS), counts, 3000)
+    volts, pwms = pi_mirror(outs)
+    np.testing.assert_allclose(arr(outs, "voltage"), volts, rtol=0, atol=1e-12)
+    np.testing.assert_array_equal(arr(outs, "pwm"), pwms)
+    v = arr(outs, "voltage")
+    for j in range(3):  # the scenario exercised both saturations and the linear range
+        assert (v[:, j] == 12).any() and (v[:, j] == -12).any() and (np.abs(v[:, j]) < 11).any()
+
+
+def _holding_core(**extra):
+    """A core whose reference is constant at state A (n_cycles 0: approach 0, dwell, hold)."""
+    p = {**NO_CHECKS, "phi_inversion": D(15), "phi_eversion": D(-15), "n_cycles": 0, **extra}
+    core = ControllerCore(p)
+    a = counts_of(state_a({**cp.DEFAULTS, **p}))
+    core.step(a, ADC_ZERO)
+    return core, a
+
+
+def test_saturation_and_conditional_integration_anti_windup():
+    core, a = _holding_core()
+    kp, ki = 120.0, 60.0
+    # theta 50 counts below the reference: e = +0.39 rad, kp*e = 47 V -> saturated
+    for _ in range(3000):
+        out = core.step([a[0] - 50, *a[1:]], ADC_ZERO)
+        assert out["voltage"][0] == 12.0 and out["pwm"][0] == 4095
+    # error reverses to -2 counts: without anti-windup the integral (3 s * 0.39 rad) would keep
+    # the output at +12 V; with conditional integration it never integrated while saturated
+    out = core.step([a[0] + 2, *a[1:]], ADC_ZERO)
+    e = -2 * TWO_PI / 800
+    assert out["voltage"][0] == pytest.approx(kp * e + ki * e * 1e-3, rel=1e-12)
+    assert out["pwm"][0] == _round_half_away(out["voltage"][0] / 12 * 4095) < 0
+    # negative saturation, symmetric
+    for _ in range(10):
+        out = core.step([a[0] + 100, *a[1:]], ADC_ZERO)
+    assert out["voltage"][0] == -12.0 and out["pwm"][0] == -4095
+    # ... and the integral still only holds what the one unsaturated tick added
+    out = core.step([a[0], *a[1:]], ADC_ZERO)
+    assert out["voltage"][0] == pytest.approx(ki * e * 1e-3, rel=1e-9)
+
+
+def test_pwm_rounds_half_away_from_zero():
+    e = TWO_PI / 800  # one theta count
+    kp = 3.0 / e
+    while kp * e != 3.0:  # find a kp with kp*e == 3 V exactly: 3/12*2 = 0.5 PWM steps
+        kp = math.nextafter(kp, 0 if kp * e > 3 else math.inf)
+    core, a = _holding_core(kp_theta=kp, ki_theta=0.0, pwm_max=2)
+    out = core.step([a[0] - 1, *a[1:]], ADC_ZERO)
+    assert out["voltage"][0] == 3.0 and out["pwm"][0] == 1      # 0.5 -> 1 (not 0)
+    out = core.step([a[0] + 1, *a[1:]], ADC_ZERO)
+    assert out["voltage"][0] == -3.0 and out["pwm"][0] == -1    # -0.5 -> -1
+    assert round(0.5) == 0  # (Python's own round is half-to-even: not what the core does)
+
+
+# ---------------------------------------------------------------------------------------------
+# safety
+def _assert_tripped(out, *causes, joints=()):
+    want = STATUS["TRIPPED"] | sum(STATUS[c] for c in causes) | sum(
+        STATUS[f"JOINT_{j.upper()}"] for j in joints)
+    assert out["status"] & ~(STATUS["RUNNING"] | STATUS["DWELL"] | STATUS["FINISHED"]) == want, \
+        status_names(out["status"])
+    assert out["pwm"] == [0, 0, 0] and out["voltage"] == [0, 0, 0]
+    assert not out["status"] & STATUS["RUNNING"]
+
+
+def _walk(core, a, joint, target_counts, step=1, adc=ADC_ZERO):
+    """Move one encoder a count per tick toward ``target_counts``; return all outputs."""
+    c = list(a)
+    outs = []
+    while c[joint] != target_counts:
+        c[joint] += step if target_counts > c[joint] else -step
+        outs.append(core.step(c, adc))
+    return outs
+
+
+def _first_trip(outs):
+    return next((k for k, o in enumerate(outs) if o["status"] & STATUS["TRIPPED"]), None)
+
+
+def test_robot_rom_trip_and_latch():
+    core, a = _holding_core(check_robot_rom=1)
+    outs = _walk(core, a, 0, 210)                  # theta up to 94.5 deg
+    k = _first_trip(outs)
+    # 90 deg is exactly 200 counts: at the limit is inside, one count beyond trips
+    assert outs[k - 1]["angle"][0] == D(90) and outs[k - 1]["pwm"] != [0, 0, 0]
+    assert outs[k]["angle"][0] > D(90) and a[0] + k + 1 == 201  # outs[k] saw a[0] + k + 1
+    _assert_tripped(outs[k], "TRIP_ROBOT_ROM", joints=["theta"])
+    # latched: back inside the ROM, PWM stays 0 and the cause stays the first one
+    for o in _walk(core, [210, *a[1:]], 0, a[0], step=1)[-5:]:
+        _assert_tripped(o, "TRIP_ROBOT_ROM", joints=["theta"])
+    core.reset()  # re-init re-arms
+    out = core.step([a[0] - 10, *a[1:]], ADC_ZERO)
+    out = core.step([a[0] - 10, *a[1:]], ADC_ZERO)
+    assert out["status"] & STATUS["RUNNING"] and not out["status"] & STATUS["TRIPPED"]
+    # psi (passive) below -50 deg trips on psi
+    core2, a2 = _holding_core(check_robot_rom=1)
+    k = _first_trip(_walk(core2, a2, 3, -120))
+    assert k is not None
+    core3, a3 = _holding_core()                     # the check switched off: no trip
+    assert _first_trip(_walk(core3, a3, 0, 210)) is None
+
+
+def test_session_rom_trip():
+    # phi session ROM: +-20 deg states + 10 deg margin (phi 1 count = 0.06 deg)
+    core, a = _holding_core(check_session_rom=1, phi_inversion=D(20), phi_eversion=D(-20))
+    outs = _walk(core, a, 1, counts_of([0, D(32), 0, 0])[1])
+    k = _first_trip(outs)
+    assert outs[k - 1]["angle"][1] <= D(30) + 1e-12 < outs[k]["angle"][1]
+    _assert_tripped(outs[k], "TRIP_SESSION_ROM", joints=["phi"])
+    # while approaching from outside the session ROM (theta -20 deg < 0 - 10 deg) no trip;
+    # once the approach is over, the leg must be inside
+    start = counts_of([D(-20), 0, 0, 0])
+    core = ControllerCore(only("check_session_rom"))
+    outs = run(core, lambda k, o: start, 6000)
+    k = _first_trip(outs)
+    assert k is not None and outs[k - 1]["phase"] == PHASE["approach"] != outs[k]["phase"]
+    _assert_tripped(outs[k], "TRIP_SESSION_ROM", joints=["theta"])
+    assert _first_trip(run(ControllerCore(NO_CHECKS), lambda k, o: start, 6000)) is None
+
+
+def test_tracking_error_trip():
+    core, a = _holding_core(check_tracking=1)
+    target = a[2] + counts_of([0, 0, D(17), 0])[2]
+    outs = _walk(core, a, 2, target)
+    k = _first_trip(outs)
+    err = [abs(o["ref"][2] - o["angle"][2]) for o in outs]
+    assert err[k - 1] <= D(15) < err[k]
+    _assert_tripped(outs[k], "TRIP_TRACKING", joints=["alpha"])
+
+
+@pytest.mark.parametrize("joint, allowed", [(0, 1), (1, 6), (3, 1)])
+def test_encoder_jump_trip(joint, allowed):
+    # max_counts_per_tick = ceil(6 rad/s * 1 ms * 800 * gear / 2 pi): theta 1, phi 6
+    assert allowed == math.ceil(6 * 1e-3 * 800 * GEAR[cp.JOINTS[joint]] / TWO_PI)
+    core, a = _holding_core(check_encoder_jump=1)
+    c = list(a)
+    for _ in range(20):  # moving at the max plausible speed is fine
+        c[joint] += allowed
+        assert not core.step(c, ADC_ZERO)["status"] & STATUS["TRIPPED"]
+    c[joint] += allowed + 1
+    _assert_tripped(core.step(c, ADC_ZERO), "TRIP_ENCODER_JUMP", joints=[cp.JOINTS[joint]])
+    core, a = _holding_core()
+    c = list(a)
+    c[joint] += allowed + 1
+    assert not core.step(c, ADC_ZERO)["status"] & STATUS["TRIPPED"]
+
+
+# ---------------------------------------------------------------------------------------------
+# closed loop with a small DC-motor model: the observer-based stuck-encoder check
+class MotorPlant:
+    """Three DC gear motors on inertia/damper/spring joints; psi follows phi (eq. 18).
+
+    V = pwm/pwm_max*(supply - drop); i = (V - Ke*N*w)/R; J w' = Kt*N*i - b w - k q
+    (damping implicit). ``r_scale``/``kt_scale`` make the plant differ from the core's model.
+    """
+
+    J, B, K = (0.6, 0.02, 0.01), (0.5, 0.05, 0.02), (2.0, 1.0, 2.0)
+
+    def __init__(self, p, r_scale=1.0, kt_scale=1.0):
+        self.p = p
+        self.ktn = [p[f"kt_{m}"] * p[f"trans_ratio_{m}"] * kt_scale for m in cp.MOTORS]
+        self.r = [p[f"r_{m}"] * r_scale for m in cp.MOTORS]
+        self.q, self.w, self.pwm = [0.0] * 3, [0.0] * 3, [0, 0, 0]
+        self.frozen = {}
+
+    def volts(self):
+        p = self.p
+        return [u / p["pwm_max"] * (p["supply_voltage"] - p["driver_drop"]) for u in self.pwm]
+
+    def sensors(self):
+        p = self.p
+        counts = counts_of(self.q + [p["eq18_psi_gain"] * self.q[1]], p)
+        for j, c in self.frozen.items():
+            counts[j] = c
+        i = [(v - self.ktn[m] * self.w[m]) / self.r[m] for m, v in enumerate(self.volts())]
+        v_sensor = [i[m] * p[f"cs_sensitivity_{mm}"] + 2.5 for m, mm in enumerate(cp.MOTORS)]
+        adc = [min(4095, max(0, round(v * (2 / 3) / 3.3 * 4096))) for v in v_sensor]
+        return counts, adc
+
+    def advance(self, pwm, dt):
+        self.pwm = pwm
+        for m, v in enumerate(self.volts()):
+            a = dt / self.J[m]
+            c = self.B[m] + self.ktn[m] ** 2 / self.r[m]
+            drive = self.ktn[m] * v / self.r[m] - self.K[m] * self.q[m]
+            self.w[m] = (self.w[m] + a * drive) / (1 + a * c)
+            self.q[m] += dt * self.w[m]
+
+
+def closed_loop(params, seconds, freeze=None, **plant_kw):
+    """Run core + plant; ``freeze=(joint, t)`` freezes that encoder from time t on."""
+    core = ControllerCore(params)
+    plant = MotorPlant(core.params, **plant_kw)
+    dt = core.params["tick_s"]
+    outs = []
+    for k in range(int(round(seconds / dt))):
+        if freeze and k * dt >= freeze[1] and freeze[0] not in plant.frozen:
+            plant.frozen[freeze[0]] = plant.sensors()[0][freeze[0]]
+        out = core.step(*plant.sensors())
+        plant.advance(out["pwm"], dt)
+        outs.append(out)
+    return outs, plant
+
+
+@pytest.mark.parametrize("plant_kw, seconds, n_cycles",
+                         [({}, 67.0, 3), ({"r_scale": 1.2, "kt_scale": 0.8}, 27.0, 1)])
+def test_fault_free_session_trips_nothing(plant_kw, seconds, n_cycles):
+    outs, _ = closed_loop({"n_cycles": n_cycles}, seconds, **plant_kw)  # all checks on
+    assert _first_trip(outs) is None
+    assert outs[-1]["status"] == STATUS["FINISHED"]
+    res = np.abs(arr(outs, "obs_residual")).max(axis=0)
+    assert np.all(res < 0.5 * np.array([0.15, 0.15, 0.15])), res  # margin to the threshold
+    err = np.abs(arr(outs, "ref")[:, :3] - arr(outs, "angle")[:, :3]).max(axis=0)
+    assert np.all(err < D(3)), np.degrees(err)
+
+
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_frozen_encoder_trips_stuck_check(joint):
+    # freeze 1.5 s into the first A->B ramp (approach 3.75 s + dwell 2.5 s from rest)
+    t_freeze = 3.75 + 2.5 + 1.5
+    outs, plant = closed_loop({"n_cycles": 1}, t_freeze + 2.0, freeze=(joint, t_freeze))
+    k = _first_trip(outs)
+    assert k is not None and k * 1e-3 > t_freeze
+    _assert_tripped(outs[k], "TRIP_ENCODER_STUCK", joints=[cp.JOINTS[joint]])
+    assert k * 1e-3 - t_freeze < 1.0   # detected within a second, before any tracking trip
+    # with the check switched off, the runaway is only caught later by another check
+    # (tracking, or for phi the session ROM of psi, which follows the real phi)
+    outs, _ = closed_loop({"n_cycles": 1, "check_encoder_stuck": 0}, t_freeze + 4.0,
+                          freeze=(joint, t_freeze))
+    k2 = _first_trip(outs)
+    assert k2 is not None and k2 > k
+    assert outs[k2]["status"] & (STATUS["TRIP_TRACKING"] | STATUS["TRIP_SESSION_ROM"]) and \
+        not outs[k2]["status"] & STATUS["TRIP_ENCODER_STUCK"]
+
+
+# ---------------------------------------------------------------------------------------------
+# parameters
+@pytest.mark.parametrize("params, match", [
+    ({"kp_theta": -1}, r"kp_theta = -1 is not allowed: a value in \[0, 1e\+06\] V/rad"),
+    ({"tick_s": 0.0}, r"tick_s = 0.0 is not allowed: a value in \[1e-05, 0.1\] s"),
+    ({"ramp_time": -7.5}, r"ramp_time = -7.5 is not allowed: a value in \[0.01, 3600\] s"),
+    ({"counts_per_rev": 0},
+     r"counts_per_rev = 0 is not allowed: a whole number in \[1, 10000000\]"),
+    ({"ki_alpha": float("nan")}, r"ki_alpha = nan is not allowed"),
+    ({"mode": 2}, r"mode = 2 is not allowed: a whole number in \[0, 1\]"),
+    ({"enc_sign_phi": 0}, r"enc_sign_phi = 0 is not allowed: \+1 or -1"),
+    ({"rom_min_alpha": D(70)},
+     r"rom_max_alpha = 1.047\d* is not allowed: greater than rom_min_alpha = 1.22173 rad"),
+    ({"driver_drop": 9.0, "supply_voltage": 5.0},
+     r"driver_drop = 9.0 is not allowed: less than supply"),
+    ({"theta_extended": D(100)},
+     r"theta_extended = 1.74\d* is not allowed: .*theta = 1.74533 rad.*"
+     r"robot ROM \[rom_min_theta, rom_max_theta\] = \[-0.872665, 1.5708\]"),
+    ({"mode": "sine", "sine_alpha_amp": D(-65)}, r"sine_alpha_amp = .* alpha = 1.13446 rad"),
+])
+def test_invalid_parameters_are_rejected_with_a_message(params, match):
+    with pytest.raises(CoreParamError, match=match) as ei:
+        ControllerCore(params)
+    assert isinstance(ei.value, ValueError)  # InputError subclasses ValueError
+    assert ei.value.field in ei.value.c_message
+
+
+def test_c_message_number_format():
+    with pytest.raises(CoreParamError) as ei:
+        ControllerCore({"tick_s": 1.234567e-7})
+    assert ei.value.c_message == "tick_s = 1.23457e-07 is not allowed: a value in [1e-05, 0.1] s"
+    with pytest.raises(CoreParamError) as ei:
+        ControllerCore({"supply_voltage": 123456.0})
+    assert ei.value.c_message == \
+        "supply_voltage = 123456 is not allowed: a value in [0.1, 100] V"
+    with pytest.raises(CoreParamError) as ei:
+        ControllerCore({"ramp_time": 0.000123})
+    assert ei.value.c_message.startswith("ramp_time = 0.000123 is not")
+
+
+def test_python_side_rejects_unknown_names_and_bad_types():
+    with pytest.raises(InputError, match=r"kp_thta .*did you mean kp_theta"):
+        ControllerCore({"kp_thta": 1.0})
+    with pytest.raises(InputError, match="n_cycles = 2.5 is not allowed: a whole number"):
+        ControllerCore({"n_cycles": 2.5})
+    with pytest.raises(InputError, match="mode = 'square' is not allowed: one of cpm, sine"):
+        ControllerCore({"mode": "square"})
+
+
+def test_failed_init_leaves_a_safe_tripped_core():
+    lib = library()
+    p = KafCtrlParams(**{**cp.DEFAULTS, "tick_s": -1.0})
+    state = (ctypes.c_double * (lib.kaf_ctrl_sizeof_controller() // 8 + 1))()
+    msg = ctypes.create_string_buffer(16)  # truncated but NUL-terminated
+    assert lib.kaf_ctrl_init(state, ctypes.byref(p), msg, len(msg)) == 1
+    assert msg.value == b"tick_s = -1 is "  # 15 characters and the NUL
+    inp, out = KafCtrlInputs(), KafCtrlOutputs()
+    inp.enc_counts[:] = [500, -300, 7, 9]
+    for _ in range(3):
+        lib.kaf_ctrl_step(state, ctypes.byref(inp), ctypes.byref(out))
+        assert out.status == STATUS["TRIPPED"] | STATUS["TRIP_PARAM"] and list(out.pwm) == [0, 0, 0]
