@@ -191,14 +191,14 @@ _add("current_filter_fc", "double", "Hz", 1.6, 0.001, 1000.0,
      "cut-off of the first-order low-pass on the currents for the torque estimate (sec. 5.1); "
      "exact discretisation a = exp(-2 pi fc tick_s)")
 
-_section("Motors and drivers (placeholders; sec. 5.1)")
+_section("Motors and drivers (the board's motor model, sec. 5.1; defaults = the plant's nominal values of docs/model.md)")
 _per_joint("kt_{j}", MOTORS, "double", "N m/A", {"theta": 0.5, "phi": 3.0, "alpha": 6.0},
            1e-4, 1000.0, "{j}-motor torque constant at the gear-motor output (= back-EMF "
            "constant Ke in V s/rad)")
 _per_joint("trans_ratio_{j}", MOTORS, "double", "-", {"theta": 10.0, "phi": 7.5, "alpha": 1.0},
            0.001, 10000.0, "{j} transmission ratio N from gear-motor output to joint "
            "(theta cable 1:10, phi pinion-gear 1:7.5, alpha direct)")
-_per_joint("r_{j}", MOTORS, "double", "ohm", {"theta": 0.6, "phi": 108.0, "alpha": 10.3},
+_per_joint("r_{j}", MOTORS, "double", "ohm", {"theta": 0.724, "phi": 128.8, "alpha": 13.81},
            0.0, 100000.0, "{j}-motor terminal resistance")
 _add("driver_drop", "double", "V", 1.8, 0.0, 10.0,
      "L298 voltage drop: applied voltage = command*(supply_voltage - driver_drop)/supply_voltage")

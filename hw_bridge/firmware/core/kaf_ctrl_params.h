@@ -175,7 +175,7 @@ typedef struct KafCtrlParams {
         /* [Hz] default 1.6, range [0.001, 1000]: cut-off of the first-order low-pass on the
            currents for the torque estimate (sec. 5.1); exact discretisation a = exp(-2 pi fc
            tick_s) */
-    /* --- Motors and drivers (placeholders; sec. 5.1) --- */
+    /* --- Motors and drivers (the board's motor model, sec. 5.1; defaults = the plant's nominal values of docs/model.md) --- */
     double  kt_theta;
         /* [N m/A] default 0.5, range [0.0001, 1000]: theta-motor torque constant at the gear-motor
            output (= back-EMF constant Ke in V s/rad) */
@@ -195,11 +195,11 @@ typedef struct KafCtrlParams {
         /* [-] default 1, range [0.001, 10000]: alpha transmission ratio N from gear-motor output to
            joint (theta cable 1:10, phi pinion-gear 1:7.5, alpha direct) */
     double  r_theta;
-        /* [ohm] default 0.6, range [0, 100000]: theta-motor terminal resistance */
+        /* [ohm] default 0.724, range [0, 100000]: theta-motor terminal resistance */
     double  r_phi;
-        /* [ohm] default 108, range [0, 100000]: phi-motor terminal resistance */
+        /* [ohm] default 128.8, range [0, 100000]: phi-motor terminal resistance */
     double  r_alpha;
-        /* [ohm] default 10.3, range [0, 100000]: alpha-motor terminal resistance */
+        /* [ohm] default 13.81, range [0, 100000]: alpha-motor terminal resistance */
     double  driver_drop;
         /* [V] default 1.8, range [0, 10]: L298 voltage drop: applied voltage =
            command*(supply_voltage - driver_drop)/supply_voltage */
@@ -353,9 +353,9 @@ typedef struct KafCtrlParams {
     X(D, trans_ratio_theta, "-", 10.0, 0.001, 10000.0) \
     X(D, trans_ratio_phi, "-", 7.5, 0.001, 10000.0) \
     X(D, trans_ratio_alpha, "-", 1.0, 0.001, 10000.0) \
-    X(D, r_theta, "ohm", 0.6, 0.0, 100000.0) \
-    X(D, r_phi, "ohm", 108.0, 0.0, 100000.0) \
-    X(D, r_alpha, "ohm", 10.3, 0.0, 100000.0) \
+    X(D, r_theta, "ohm", 0.724, 0.0, 100000.0) \
+    X(D, r_phi, "ohm", 128.8, 0.0, 100000.0) \
+    X(D, r_alpha, "ohm", 13.81, 0.0, 100000.0) \
     X(D, driver_drop, "V", 1.8, 0.0, 10.0) \
     X(I, check_robot_rom, "-", 1, 0.0, 1.0) \
     X(I, check_session_rom, "-", 1, 0.0, 1.0) \

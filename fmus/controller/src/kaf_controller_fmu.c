@@ -1,0 +1,49 @@
+/* Controller FMU callbacks: the firmware's controller core (hw_bridge/firmware/core/kaf_ctrl.c)
+ * behind the FMI 2.0 co-simulation interface, one doStep = one firmware tick.
+ * Its I/O is exactly what the microcontroller reads and drives. */
+#include <math.h>
+#include <stdio.h>
+
+#include "KafController_vars.h"
+
+static void write_outputs(ModelData *m, const KafCtrlOutputs *o)
+{
+    m->pwm_theta = o->pwm[0]; m->pwm_phi = o->pwm[1]; m->pwm_alpha = o->pwm[2];
+    m->ref_theta = o->ref[0]; m->ref_phi = o->ref[1]; m->ref_alpha = o->ref[2]; m->ref_psi = o->ref[3];
+    m->torque_est_theta = o->torque_est[0]; m->torque_est_phi = o->torque_est[1];
+    m->torque_est_alpha = o->torque_est[2];
+    m->status = (int32_t)o->status; m->phase = (int32_t)o->phase; m->cycle = o->cycle;
+}
+
+void model_reset(ModelData *m) { memset(&m->internal, 0, sizeof m->internal); }
+
+int model_exit_initialization(ModelData *m, char *msg, size_t n)
+{
+    KafCtrlParams p;
+#define X(type, name, unit, def, lo, hi) p.name = m->name;
+    KAF_CTRL_PARAM_TABLE(X)
+#undef X
+    if (kaf_ctrl_init(&m->internal.ctrl, &p, msg, n) != KAF_OK) return 1;
+    KafCtrlOutputs o;
+    memset(&o, 0, sizeof o);
+    write_outputs(m, &o);     /* nothing driven before the first tick */
+    return 0;
+}
+
+int model_do_step(ModelData *m, double t, double h, char *msg, size_t n)
+{
+    double tick = m->internal.ctrl.p.tick_s;
+    if (fabs(h - tick) > 1e-9 * tick) {
+        snprintf(msg, n, "communication step size = %.9g s is not allowed: the controller runs once per "
+                         "firmware tick, tick_s = %.9g s (t = %.9g s)", h, tick, t);
+        return KAF_STEP_ERROR;
+    }
+    KafCtrlInputs in = {
+        {m->encoder_count_theta, m->encoder_count_phi, m->encoder_count_alpha, m->encoder_count_psi},
+        {m->adc_code_theta, m->adc_code_phi, m->adc_code_alpha},
+    };
+    KafCtrlOutputs o;
+    kaf_ctrl_step(&m->internal.ctrl, &in, &o);
+    write_outputs(m, &o);
+    return KAF_STEP_OK;
+}

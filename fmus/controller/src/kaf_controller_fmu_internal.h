@@ -1,0 +1,12 @@
+/* Hidden state of the controller FMU KafController: the firmware's controller core itself. */
+#ifndef KAF_CONTROLLER_FMU_INTERNAL_H
+#define KAF_CONTROLLER_FMU_INTERNAL_H
+
+#include "kaf_fmi2_slave.h"
+#include "kaf_ctrl.h"
+
+typedef struct ModelInternal {
+    KafController ctrl;
+} ModelInternal;
+
+#endif

@@ -1,0 +1,276 @@
+"""Issue 3: the plant, controller and board-IO FMUs and the KafRig.ssp closed loop."""
+
+from __future__ import annotations
+
+import zipfile
+import xml.etree.ElementTree as ET
+
+import numpy as np
+import pytest
+from fmpy import read_model_description, simulate_fmu
+from fmpy.fmi2 import FMU2Slave
+from fmpy.validation import validate_fmu
+
+from fmus.board_io.model import BoardIO
+from fmus.plant.model import PlantModel, plant_parameters
+from fmus.rig import COMPONENTS, CONNECTIONS, build_all
+from hw_bridge.firmware.core_binding import ControllerCore
+
+pytestmark = pytest.mark.integration
+TICK = 1e-3
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    return build_all(tmp_path_factory.mktemp("fmus"))
+
+
+@pytest.mark.parametrize("mid", list(COMPONENTS.values()))
+def test_fmu_validates_with_units_descriptions_and_structure(built, mid):
+    path = built[mid]
+    assert validate_fmu(str(path)) == []
+    with zipfile.ZipFile(path) as z:
+        root = ET.fromstring(z.read("modelDescription.xml"))
+        names = z.namelist()
+    assert any(n.startswith("sources/") and n.endswith(".c") for n in names)   # a source FMU
+    assert f"binaries/linux64/{mid}.so" in names
+    svs = root.find("ModelVariables")
+    for sv in svs:
+        assert sv.get("description"), sv.get("name")
+        real = sv.find("Real")
+        if real is not None and sv.get("name") in ("theta", "current_theta", "duty_theta", "ref_theta", "kp_theta"):
+            assert real.get("unit"), sv.get("name")
+    structure = root.find("ModelStructure")
+    assert structure.find("InitialUnknowns") is not None
+    for out in structure.find("Outputs"):
+        assert out.get("dependencies") == ""    # no output depends directly on an input
+    assert root.find("CoSimulation").get("needsExecutionTool") == "false"
+
+
+def test_plant_fmu_alone_equals_the_model_code(built):
+    n = 1500
+    t = np.arange(n + 1) * TICK
+    sig = np.zeros(n + 1, dtype=[("time", float), ("duty_theta", float), ("duty_phi", float), ("duty_alpha", float)])
+    sig["time"] = t
+    sig["duty_theta"] = 0.6 * np.sin(4 * t)
+    sig["duty_phi"] = 0.9 * np.sign(np.sin(7 * t))
+    sig["duty_alpha"] = -0.4
+    outs = ["theta", "phi", "alpha", "psi", "current_theta", "current_phi", "T_psi", "encoder_shaft_phi",
+            "sensor_voltage_alpha"]
+    res = simulate_fmu(str(built["KafPlant"]), stop_time=n * TICK, step_size=TICK, output_interval=TICK,
+                       input=sig, output=outs, start_values={"subject": 3, "theta_start": 0.2})
+    model = PlantModel(plant_parameters(3))
+    x = model.consistent_state([0.2, 0, 0, 0])
+    direct = [x]
+    for k in range(n):
+        v = [model.driver_voltage(sig[k][c]) for c in ("duty_theta", "duty_phi", "duty_alpha")]
+        x = model.step(x, v, TICK, 4)
+        direct.append(x)
+    direct = np.array(direct)
+    for j, name in enumerate(["theta", "phi", "alpha", "psi"]):
+        np.testing.assert_allclose(res[name], direct[:, j], atol=1e-12, rtol=0)
+    np.testing.assert_allclose(res["current_phi"], direct[:, 9], atol=1e-12)
+    np.testing.assert_allclose(res["encoder_shaft_phi"], 7.5 * direct[:, 1], atol=1e-12)
+    assert np.ptp(res["theta"]) > 0.05 and np.ptp(res["current_theta"]) > 0.1    # it really moved
+
+
+def test_controller_fmu_alone_equals_the_firmware_core(built):
+    n = 3000
+    t = np.arange(n + 1) * TICK
+    names = ["encoder_count_theta", "encoder_count_phi", "encoder_count_alpha", "encoder_count_psi",
+             "adc_code_theta", "adc_code_phi", "adc_code_alpha"]
+    sig = np.zeros(n + 1, dtype=[("time", float)] + [(c, np.int32) for c in names])
+    sig["time"] = t
+    # a leg that follows the reference roughly, seen through the encoders
+    sig["encoder_count_theta"] = (t * 3).astype(int)
+    sig["encoder_count_phi"] = (np.minimum(t, 2.0) * 300).astype(int)
+    sig["encoder_count_alpha"] = -(np.minimum(t, 2.0) * 20).astype(int)
+    sig["encoder_count_psi"] = 5
+    sig["adc_code_theta"] = 2068 + (50 * np.sin(t)).astype(int)
+    sig["adc_code_phi"] = 2100
+    sig["adc_code_alpha"] = 2000
+    outs = ["pwm_theta", "pwm_phi", "pwm_alpha", "ref_theta", "ref_phi", "torque_est_theta", "status", "phase"]
+    res = simulate_fmu(str(built["KafController"]), stop_time=n * TICK, step_size=TICK, output_interval=TICK,
+                       input=sig, output=outs)
+    core = ControllerCore()
+    # fmpy records the outputs after each step; the step at t_k reads the inputs at t_k
+    for k in range(n):
+        o = core.step([int(sig[c][k]) for c in names[:4]], [int(sig[c][k]) for c in names[4:]])
+        assert res["pwm_theta"][k + 1] == o["pwm"][0] and res["pwm_phi"][k + 1] == o["pwm"][1]
+        assert res["pwm_alpha"][k + 1] == o["pwm"][2] and res["status"][k + 1] == o["status"]
+        assert res["ref_theta"][k + 1] == o["ref"][0] and res["torque_est_theta"][k + 1] == o["torque_est"][0]
+    assert np.abs(res["pwm_phi"]).max() > 100
+
+
+def _slave(path, name, start=None):
+    md = read_model_description(str(path))
+    vr = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+    unzip = __import__("fmpy").extract(str(path))
+    s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
+                  instanceName=name)
+    s.instantiate()
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    for k, v in (start or {}).items():
+        _set(s, vr, k, v)
+    s.exitInitializationMode()
+    return s, vr
+
+
+def _get(s, vr, name):
+    ref, typ = vr[name]
+    return (s.getReal if typ == "Real" else s.getInteger)([ref])[0]
+
+
+def _set(s, vr, name, value):
+    ref, typ = vr[name]
+    (s.setReal if typ == "Real" else s.setInteger)([ref], [value])
+
+
+def jacobi_fmpy(built, steps):
+    """Our own plain Jacobi loop over the rig's FMUs: all step, then all connections transfer."""
+    slaves = {c: _slave(built[mid], c) for c, mid in COMPONENTS.items()}
+
+    def transfer():
+        vals = [_get(*slaves[a], av) for a, av, b, bv in CONNECTIONS]
+        for (a, av, b, bv), v in zip(CONNECTIONS, vals):
+            _set(*slaves[b], bv, v)
+    transfer()
+    trace = []
+    for k in range(steps):
+        for s, _ in slaves.values():
+            s.doStep(currentCommunicationPoint=k * TICK, communicationStepSize=TICK)
+        transfer()
+        trace.append([_get(*slaves["plant"], n) for n in ("theta", "phi", "alpha")])
+    for s, _ in slaves.values():
+        s.terminate()
+        s.freeInstance()
+    return np.array(trace)
+
+
+def test_libcosim_runs_kafrig_ssp_like_our_jacobi_loop(built):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimEnums import CosimVariableType
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    from libcosimpy.CosimObserver import CosimObserver
+    log_output_level(CosimLogLevel.ERROR)
+    steps = 2500
+    ex = CosimExecution.from_ssp_file(str(built["KafRig"]), step_size=1_000_000)
+    obs = CosimObserver.create_time_series()
+    ex.add_observer(observer=obs)
+    idx = {i.name.decode(): i.index for i in ex.slave_infos()}
+    refs = {v.name.decode(): v.reference for v in ex.slave_variables(idx["plant"])}
+    for n in ("theta", "phi", "alpha"):
+        obs.start_time_series(idx["plant"], value_reference=refs[n], variable_type=CosimVariableType.REAL)
+    assert ex.simulate_until(target_time=steps * 1_000_000)
+    ours = jacobi_fmpy(built, steps)
+    for j, n in enumerate(("theta", "phi", "alpha")):
+        times, _, values = obs.time_series_real_samples(idx["plant"], refs[n], 1, steps)
+        assert times[0] == 1_000_000 and len(values) == steps   # the value after the first step, ...
+        theirs = np.array(values)
+        assert np.abs(theirs - ours[:, j]).max() < 1e-9, n
+    assert np.degrees(np.ptp(ours[:, 1])) > 5.0    # the loop really moved phi
+
+
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController"])
+def test_get_set_fmu_state_restores_everything(built, mid):
+    # the synthetic inputs below are no physical leg: keep the motor-model plausibility check out of it
+    s, vr = _slave(built[mid], "s", {"check_encoder_stuck": 0} if mid == "KafController" else None)
+    if mid == "KafPlant":
+        _set(s, vr, "duty_theta", 0.7)
+        _set(s, vr, "duty_phi", -0.5)
+        watch = ["theta", "phi", "alpha", "current_theta", "T_psi"]
+    else:
+        _set(s, vr, "encoder_count_phi", 40)
+        _set(s, vr, "adc_code_theta", 2200)
+        watch = ["pwm_theta", "pwm_phi", "pwm_alpha", "ref_phi", "ref_alpha", "torque_est_theta", "status", "cycle"]
+    t = 0.0
+    for _ in range(200):
+        s.doStep(t, TICK)
+        t += TICK
+    state = s.getFMUstate()
+    t_saved = t
+    first = []
+    for _ in range(300):
+        s.doStep(t, TICK)
+        t += TICK
+        first.append([_get(s, vr, n) for n in watch])
+    s.setFMUstate(state)
+    t = t_saved
+    again = []
+    for _ in range(300):
+        s.doStep(t, TICK)
+        t += TICK
+        again.append([_get(s, vr, n) for n in watch])
+    assert first == again
+    assert first[0] != first[-1]
+    s.freeFMUstate(state)
+    s.terminate()
+    s.freeInstance()
+
+
+def test_controller_refuses_another_step_size(built, capsys):
+    from fmpy.fmi1 import FMICallException
+    s, vr = _slave(built["KafController"], "c")
+    with pytest.raises(FMICallException):
+        s.doStep(0.0, 0.002)
+    s.freeInstance()
+    out = capsys.readouterr().out      # fmpy's default logger prints the FMU's message
+    assert "communication step size = 0.002 s is not allowed" in out and "tick_s = 0.001 s" in out, out
+
+
+def test_parameter_outside_range_is_an_fmi_error(built):
+    log = []
+    with pytest.raises(Exception):
+        simulate_fmu(str(built["KafPlant"]), stop_time=0.01, step_size=TICK, start_values={"substeps": 0},
+                     logger=lambda *a: log.append(str(a[-1])))
+    assert any("substeps" in m for m in log), log
+    with pytest.raises(Exception):
+        simulate_fmu(str(built["KafController"]), stop_time=0.01, step_size=TICK, start_values={"kp_theta": -1.0},
+                     logger=lambda *a: log.append(str(a[-1])))
+    assert any("kp_theta" in m for m in log), log
+
+
+def test_impossible_encoder_jump_trips_the_controller_fmu(built):
+    n = 100
+    t = np.arange(n + 1) * TICK
+    sig = np.zeros(n + 1, dtype=[("time", float), ("encoder_count_theta", np.int32)])
+    sig["time"] = t
+    sig["encoder_count_theta"][50:] = 400     # half a revolution in one tick
+    res = simulate_fmu(str(built["KafController"]), stop_time=n * TICK, step_size=TICK, output_interval=TICK,
+                       input=sig, output=["status", "pwm_theta", "pwm_phi"])
+    tripped = (res["status"] & (1 << 3)) != 0
+    assert not tripped[:50].any() and tripped[52:].all()
+    assert (res["status"][-1] & (1 << 7)) and (res["status"][-1] & (1 << 16))   # encoder jump, theta
+    assert (res["pwm_theta"][52:] == 0).all() and (res["pwm_phi"][52:] == 0).all()
+
+
+def test_board_io_quantises_like_its_definition():
+    b = BoardIO()
+    counts, codes = b.sample([0.0, -1e-9, 2 * np.pi, 0.0078], [2.5, 0.0, 10.0])
+    assert counts == [0, -1, 800, 0]                       # floor at 800 counts/rev
+    assert codes == [int(2.5 * 2 / 3 / 3.3 * 4096), 0, 4095]  # clamped to the 12-bit range
+    assert b.actuate([4095, -4095, 2048]) == [1.0, -1.0, 2048 / 4095]
+
+
+def test_docs_variable_tables_are_up_to_date():
+    from fmus import docs
+    assert docs.main(["--check"]) == 0, "run `python -m fmus.docs` and commit docs/fmus.md"
+
+
+def test_controller_defaults_agree_with_the_plant_and_board():
+    """The board's motor model, sensor and ADC settings default to the plant's nominal values."""
+    from fmus.board_io.model import default_params
+    from fmus.plant.fmu import ACS712
+    from hw_bridge.firmware.controller_params import DEFAULTS
+    plant = plant_parameters(2)
+    for j, name in enumerate(("theta", "phi", "alpha")):
+        m = plant.motor[j]
+        assert DEFAULTS[f"kt_{name}"] == m.Kt and DEFAULTS[f"trans_ratio_{name}"] == m.N
+        assert DEFAULTS[f"r_{name}"] == pytest.approx(m.R, rel=1e-3)
+        assert (DEFAULTS[f"cs_offset_{name}"], DEFAULTS[f"cs_sensitivity_{name}"]) == ACS712[name]
+    bio = default_params()
+    assert DEFAULTS["counts_per_rev"] == bio.counts_per_rev and DEFAULTS["pwm_max"] == bio.pwm_max
+    assert DEFAULTS["adc_bits"] == bio.adc_bits and DEFAULTS["adc_vref"] == bio.adc_vref
+    assert DEFAULTS["enc_gear_phi"] == plant.motor[1].N
+    assert DEFAULTS["supply_voltage"] == plant.supply_voltage and DEFAULTS["driver_drop"] == plant.driver_drop
