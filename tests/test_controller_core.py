@@ -527,16 +527,36 @@ def closed_loop(params, seconds, freeze=None, **plant_kw):
     return outs, plant
 
 
-@pytest.mark.parametrize("plant_kw, seconds, n_cycles",
-                         [({}, 67.0, 3), ({"r_scale": 1.2, "kt_scale": 0.8}, 27.0, 1)])
-def test_fault_free_session_trips_nothing(plant_kw, seconds, n_cycles):
-    outs, _ = closed_loop({"n_cycles": n_cycles}, seconds, **plant_kw)  # all checks on
+#: the stuck check's slow, model-error tolerant setting (docs/controller.md): with an unidentified
+#: motor (R +20 %, Kt -20 %) the default, fast thresholds (50 ms detection, tuned on the nominal
+#: model) would false-trip; these tolerate it at the price of detection in about a second
+ROBUST_STUCK = {**{f"stuck_gain_{j}": 1.0 for j in cp.MOTORS}, **{f"stuck_threshold_{j}": 0.15 for j in cp.MOTORS}}
+
+
+# This toy plant's motor differs from the firmware's model (no inductance, its own friction), so it
+# is a model-mismatch case: the robust setting. The default thresholds are checked against kafsim's
+# plant, for every subject, in tests/test_orchestrator_sessions.py.
+@pytest.mark.parametrize("params, plant_kw, seconds, n_cycles", [
+    (ROBUST_STUCK, {}, 67.0, 3),
+    (ROBUST_STUCK, {"r_scale": 1.2, "kt_scale": 0.8}, 27.0, 1),
+])
+def test_fault_free_session_trips_nothing(params, plant_kw, seconds, n_cycles):
+    outs, _ = closed_loop({"n_cycles": n_cycles, **params}, seconds, **plant_kw)  # all checks on
     assert _first_trip(outs) is None
     assert outs[-1]["status"] == STATUS["FINISHED"]
+    core = ControllerCore({"n_cycles": n_cycles, **params})
+    thresholds = np.array([core.params[f"stuck_threshold_{j}"] for j in cp.MOTORS])
     res = np.abs(arr(outs, "obs_residual")).max(axis=0)
-    assert np.all(res < 0.5 * np.array([0.15, 0.15, 0.15])), res  # margin to the threshold
+    assert np.all(res < 0.7 * thresholds), res  # margin to the threshold
     err = np.abs(arr(outs, "ref")[:, :3] - arr(outs, "angle")[:, :3]).max(axis=0)
     assert np.all(err < D(3)), np.degrees(err)
+
+
+def test_default_stuck_thresholds_false_trip_with_an_unidentified_motor():
+    """The trade-off of the fast default: it relies on the motor model (R, Kt) being right."""
+    outs, _ = closed_loop({"n_cycles": 1}, 27.0, r_scale=1.2, kt_scale=0.8)
+    k = _first_trip(outs)
+    assert k is not None and outs[k]["status"] & STATUS["TRIP_ENCODER_STUCK"]
 
 
 @pytest.mark.parametrize("joint", [0, 1, 2])

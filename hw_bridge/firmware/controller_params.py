@@ -200,6 +200,8 @@ _per_joint("trans_ratio_{j}", MOTORS, "double", "-", {"theta": 10.0, "phi": 7.5,
            "(theta cable 1:10, phi pinion-gear 1:7.5, alpha direct)")
 _per_joint("r_{j}", MOTORS, "double", "ohm", {"theta": 0.724, "phi": 128.8, "alpha": 13.81},
            0.0, 100000.0, "{j}-motor terminal resistance")
+_per_joint("l_{j}", MOTORS, "double", "H", {"theta": 0.000724, "phi": 0.1288, "alpha": 0.01381},
+           0.0, 100.0, "{j}-motor armature inductance (the back-EMF observer's L di/dt term)")
 _add("driver_drop", "double", "V", 1.8, 0.0, 10.0,
      "L298 voltage drop: applied voltage = command*(supply_voltage - driver_drop)/supply_voltage")
 
@@ -228,13 +230,15 @@ _per_joint("track_err_max_{j}", MOTORS, "double", "rad", dict.fromkeys(MOTORS, _
 _add("enc_max_speed", "double", "rad/s", 6.0, 0.01, 1000.0,
      "max plausible joint speed; max_counts_per_tick = max(1, ceil(enc_max_speed*tick_s*"
      "counts_per_rev*enc_gear/(2 pi))) per joint")
-_per_joint("stuck_gain_{j}", MOTORS, "double", "1/s", dict.fromkeys(MOTORS, 1.0), 0.0, 10000.0,
-           "{j} observer correction gain L toward the encoder angle; a frozen encoder while the "
-           "joint turns at w gives a residual that settles at w/L (to be tuned in closed loop)")
+_per_joint("stuck_gain_{j}", MOTORS, "double", "1/s", dict.fromkeys(MOTORS, 20.0), 0.0, 10000.0,
+           "{j} observer correction gain L toward the encoder's count interval; a frozen encoder "
+           "while the joint turns at w gives a residual that settles at w/L (tuned in closed loop, "
+           "docs/results.md)")
 _per_joint("stuck_threshold_{j}", MOTORS, "double", "rad",
-           {"theta": 0.15, "phi": 0.15, "alpha": 0.15}, 1e-4, _PI2,
-           "{j} trip threshold on |observer - encoder angle|; must exceed the residual that "
-           "model error causes in a fault-free session (to be tuned in closed loop)")
+           {"theta": 0.0045, "phi": 0.004, "alpha": 0.011}, 1e-4, _PI2,
+           "{j} trip threshold on the observer's distance outside the encoder's count interval; "
+           "exceeds the largest fault-free residual of all subjects and gain sets by 1.4x "
+           "(closed-loop tuning, docs/results.md)")
 
 PARAMS: tuple[Param, ...] = tuple(_P)
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}

@@ -451,6 +451,7 @@ static void derive(KafController *c)
     const double nr[KAF_N_MOTORS] = {p->trans_ratio_theta, p->trans_ratio_phi,
                                      p->trans_ratio_alpha};
     const double r[KAF_N_MOTORS] = {p->r_theta, p->r_phi, p->r_alpha};
+    const double l[KAF_N_MOTORS] = {p->l_theta, p->l_phi, p->l_alpha};
     const double kp[KAF_N_MOTORS] = {p->kp_theta, p->kp_phi, p->kp_alpha};
     const double ki[KAF_N_MOTORS] = {p->ki_theta, p->ki_phi, p->ki_alpha};
     const double track[KAF_N_MOTORS] = {p->track_err_max_theta, p->track_err_max_phi,
@@ -482,6 +483,7 @@ static void derive(KafController *c)
         c->track_max[j] = track[j];
         c->torque_per_amp[j] = kt[j] * nr[j];
         c->r[j] = r[j];
+        c->l[j] = l[j];
         c->inv_ke_n[j] = 1.0 / (kt[j] * nr[j]); /* Ke = Kt in SI units */
         c->obs_g[j] = 1.0 - exp(-lg[j] * p->tick_s);
         c->stuck_thr[j] = thr[j];
@@ -694,6 +696,7 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
         }
         for (j = 0; j < KAF_N_MOTORS; ++j) {
             c->i_filt[j] = out->current[j];
+            c->i_prev[j] = out->current[j];
             c->obs[j] = out->angle[j];
         }
         d0 = fabs(c->start_ref[KAF_THETA] - c->start_pose[KAF_THETA]) / c->speed[0];
@@ -715,14 +718,27 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
     reference(c, t, out->ref, &phase, &cycle);
 
     /* ---- back-EMF observer: omega = (V_applied - R*i)/(Ke*N), corrected toward the encoder.
-     * V_applied is last tick's PWM voltage less the driver drop. Residual = prediction minus
-     * encoder; a frozen encoder while the joint turns at w settles it at w*dt/g ~ w/L. ---- */
+     * V_applied is last tick's PWM voltage less the driver drop. A frozen encoder while the
+     * joint turns at w settles the residual at w*dt/g ~ w/L. ---- */
     for (j = 0; j < KAF_N_MOTORS; ++j) {
         double v_app = (double)c->pwm_prev[j] * c->volt_per_pwm * c->applied_per_cmd;
-        double omega = (v_app - c->r[j] * out->current[j]) * c->inv_ke_n[j];
+        /* over the last tick: mean current and L di/dt (the PWM voltage was held over it) */
+        double i_mean = 0.5 * (out->current[j] + c->i_prev[j]);
+        double v_l = c->l[j] * (out->current[j] - c->i_prev[j]) / dt;
+        double omega = (v_app - c->r[j] * i_mean - v_l) * c->inv_ke_n[j];
         double pred = c->obs[j] + dt * omega;
-        double resid = pred - out->angle[j];
+        /* Set-membership residual: the quadrature counter says the shaft lies inside the count
+         * interval [count, count + 1) (mapped to an angle interval by the decoding, either way
+         * round by enc_sign). The residual is the prediction's distance OUTSIDE that interval,
+         * so encoder quantisation alone gives none; a frozen counter gives one as soon as the
+         * joint has moved beyond its last count. */
+        double w = c->enc_num[j] / c->enc_den[j];          /* one count, rad (signed) */
+        double lo = out->angle[j], hi = out->angle[j] + w;
+        double resid;
+        if (lo > hi) { double tmp = lo; lo = hi; hi = tmp; }
+        resid = pred < lo ? pred - lo : (pred > hi ? pred - hi : 0.0);
         c->obs[j] = pred - c->obs_g[j] * resid;
+        c->i_prev[j] = out->current[j];
         out->obs_residual[j] = resid;
     }
 

@@ -141,6 +141,7 @@ typedef struct KafController {
     double track_max[KAF_N_MOTORS];
     double torque_per_amp[KAF_N_MOTORS];  /* kt*trans_ratio */
     double r[KAF_N_MOTORS];
+    double l[KAF_N_MOTORS];
     double inv_ke_n[KAF_N_MOTORS];        /* 1/(kt*trans_ratio) */
     double obs_g[KAF_N_MOTORS];           /* 1 - exp(-stuck_gain*tick_s) */
     double stuck_thr[KAF_N_MOTORS];
@@ -159,6 +160,7 @@ typedef struct KafController {
     int32_t prev_counts[KAF_N_JOINTS];
     double integ[KAF_N_MOTORS];           /* PI integrals of the error (rad s) */
     double i_filt[KAF_N_MOTORS];          /* low-passed currents (A) */
+    double i_prev[KAF_N_MOTORS];          /* last tick's unfiltered currents (A) */
     double obs[KAF_N_MOTORS];             /* back-EMF observer angles (rad) */
     int32_t pwm_prev[KAF_N_MOTORS];       /* last tick's PWM (the voltage applied since) */
     uint32_t trip;                        /* latched trip bits (0 while healthy) */

@@ -21,7 +21,7 @@ extern "C" {
 #define KAF_MODE_CPM 0
 #define KAF_MODE_SINE 1
 
-#define KAF_CTRL_N_PARAMS 90
+#define KAF_CTRL_N_PARAMS 93
 
 typedef struct KafCtrlParams {
     /* --- Timing and mode --- */
@@ -200,6 +200,15 @@ typedef struct KafCtrlParams {
         /* [ohm] default 128.8, range [0, 100000]: phi-motor terminal resistance */
     double  r_alpha;
         /* [ohm] default 13.81, range [0, 100000]: alpha-motor terminal resistance */
+    double  l_theta;
+        /* [H] default 0.000724, range [0, 100]: theta-motor armature inductance (the back-EMF
+           observer's L di/dt term) */
+    double  l_phi;
+        /* [H] default 0.1288, range [0, 100]: phi-motor armature inductance (the back-EMF
+           observer's L di/dt term) */
+    double  l_alpha;
+        /* [H] default 0.01381, range [0, 100]: alpha-motor armature inductance (the back-EMF
+           observer's L di/dt term) */
     double  driver_drop;
         /* [V] default 1.8, range [0, 10]: L298 voltage drop: applied voltage =
            command*(supply_voltage - driver_drop)/supply_voltage */
@@ -267,29 +276,29 @@ typedef struct KafCtrlParams {
         /* [rad/s] default 6, range [0.01, 1000]: max plausible joint speed; max_counts_per_tick =
            max(1, ceil(enc_max_speed*tick_s*counts_per_rev*enc_gear/(2 pi))) per joint */
     double  stuck_gain_theta;
-        /* [1/s] default 1, range [0, 10000]: theta observer correction gain L toward the encoder
-           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
-           (to be tuned in closed loop) */
+        /* [1/s] default 20, range [0, 10000]: theta observer correction gain L toward the encoder's
+           count interval; a frozen encoder while the joint turns at w gives a residual that settles
+           at w/L (tuned in closed loop, docs/results.md) */
     double  stuck_gain_phi;
-        /* [1/s] default 1, range [0, 10000]: phi observer correction gain L toward the encoder
-           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
-           (to be tuned in closed loop) */
+        /* [1/s] default 20, range [0, 10000]: phi observer correction gain L toward the encoder's
+           count interval; a frozen encoder while the joint turns at w gives a residual that settles
+           at w/L (tuned in closed loop, docs/results.md) */
     double  stuck_gain_alpha;
-        /* [1/s] default 1, range [0, 10000]: alpha observer correction gain L toward the encoder
-           angle; a frozen encoder while the joint turns at w gives a residual that settles at w/L
-           (to be tuned in closed loop) */
+        /* [1/s] default 20, range [0, 10000]: alpha observer correction gain L toward the encoder's
+           count interval; a frozen encoder while the joint turns at w gives a residual that settles
+           at w/L (tuned in closed loop, docs/results.md) */
     double  stuck_threshold_theta;
-        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: theta trip threshold on
-           |observer - encoder angle|; must exceed the residual that model error causes in a
-           fault-free session (to be tuned in closed loop) */
+        /* [rad] default 0.0045 (0.257831 deg), range [0.0001, 6.28319]: theta trip threshold on the
+           observer's distance outside the encoder's count interval; exceeds the largest fault-free
+           residual of all subjects and gain sets by 1.4x (closed-loop tuning, docs/results.md) */
     double  stuck_threshold_phi;
-        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: phi trip threshold on
-           |observer - encoder angle|; must exceed the residual that model error causes in a
-           fault-free session (to be tuned in closed loop) */
+        /* [rad] default 0.004 (0.229183 deg), range [0.0001, 6.28319]: phi trip threshold on the
+           observer's distance outside the encoder's count interval; exceeds the largest fault-free
+           residual of all subjects and gain sets by 1.4x (closed-loop tuning, docs/results.md) */
     double  stuck_threshold_alpha;
-        /* [rad] default 0.15 (8.59437 deg), range [0.0001, 6.28319]: alpha trip threshold on
-           |observer - encoder angle|; must exceed the residual that model error causes in a
-           fault-free session (to be tuned in closed loop) */
+        /* [rad] default 0.011 (0.630254 deg), range [0.0001, 6.28319]: alpha trip threshold on the
+           observer's distance outside the encoder's count interval; exceeds the largest fault-free
+           residual of all subjects and gain sets by 1.4x (closed-loop tuning, docs/results.md) */
 } KafCtrlParams;
 
 /* X(type, name, unit, default, min, max) */
@@ -356,6 +365,9 @@ typedef struct KafCtrlParams {
     X(D, r_theta, "ohm", 0.724, 0.0, 100000.0) \
     X(D, r_phi, "ohm", 128.8, 0.0, 100000.0) \
     X(D, r_alpha, "ohm", 13.81, 0.0, 100000.0) \
+    X(D, l_theta, "H", 0.000724, 0.0, 100.0) \
+    X(D, l_phi, "H", 0.1288, 0.0, 100.0) \
+    X(D, l_alpha, "H", 0.01381, 0.0, 100.0) \
     X(D, driver_drop, "V", 1.8, 0.0, 10.0) \
     X(I, check_robot_rom, "-", 1, 0.0, 1.0) \
     X(I, check_session_rom, "-", 1, 0.0, 1.0) \
@@ -378,12 +390,12 @@ typedef struct KafCtrlParams {
     X(D, track_err_max_phi, "rad", 0.2617993877991494, 0.0001, 6.283185307179586) \
     X(D, track_err_max_alpha, "rad", 0.2617993877991494, 0.0001, 6.283185307179586) \
     X(D, enc_max_speed, "rad/s", 6.0, 0.01, 1000.0) \
-    X(D, stuck_gain_theta, "1/s", 1.0, 0.0, 10000.0) \
-    X(D, stuck_gain_phi, "1/s", 1.0, 0.0, 10000.0) \
-    X(D, stuck_gain_alpha, "1/s", 1.0, 0.0, 10000.0) \
-    X(D, stuck_threshold_theta, "rad", 0.15, 0.0001, 6.283185307179586) \
-    X(D, stuck_threshold_phi, "rad", 0.15, 0.0001, 6.283185307179586) \
-    X(D, stuck_threshold_alpha, "rad", 0.15, 0.0001, 6.283185307179586) \
+    X(D, stuck_gain_theta, "1/s", 20.0, 0.0, 10000.0) \
+    X(D, stuck_gain_phi, "1/s", 20.0, 0.0, 10000.0) \
+    X(D, stuck_gain_alpha, "1/s", 20.0, 0.0, 10000.0) \
+    X(D, stuck_threshold_theta, "rad", 0.0045, 0.0001, 6.283185307179586) \
+    X(D, stuck_threshold_phi, "rad", 0.004, 0.0001, 6.283185307179586) \
+    X(D, stuck_threshold_alpha, "rad", 0.011, 0.0001, 6.283185307179586) \
     /* end of KAF_CTRL_PARAM_TABLE */
 
 /* Type of a parameter in KafCtrlParamInfo. */

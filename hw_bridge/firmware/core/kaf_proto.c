@@ -1,0 +1,761 @@
+/* kaf_proto.c -- the board side of the PC <-> board protocol. See kaf_proto.h and
+ * docs/protocol.md (the byte-by-byte specification; hw_bridge/protocol.py is the PC side).
+ *
+ * Portable C99: no dynamic memory, no mutable static data, no I/O, only <stdint.h>,
+ * <string.h> and the freestanding <stddef.h>. Assumes IEEE 754 float/double with the same
+ * byte order as the integers of the same size (true on the Cortex-M3 and on x86-64).
+ */
+#include "kaf_proto.h"
+
+#include <string.h>
+
+typedef char kaf_double_is_8_bytes[sizeof(double) == 8 ? 1 : -1];
+typedef char kaf_float_is_4_bytes[sizeof(float) == 4 ? 1 : -1];
+
+/* ============================================================================================
+ * CRC-16/CCITT-FALSE, COBS, frames
+ * ========================================================================================== */
+static const uint16_t crc_nibble[16] = {
+    0x0000u, 0x1021u, 0x2042u, 0x3063u, 0x4084u, 0x50A5u, 0x60C6u, 0x70E7u,
+    0x8108u, 0x9129u, 0xA14Au, 0xB16Bu, 0xC18Cu, 0xD1ADu, 0xE1CEu, 0xF1EFu,
+};
+
+uint16_t kaf_crc16(const uint8_t *data, size_t n, uint16_t crc)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[((crc >> 12) ^ (data[i] >> 4)) & 0x0Fu]);
+        crc = (uint16_t)((uint16_t)(crc << 4) ^ crc_nibble[((crc >> 12) ^ (data[i] & 0x0Fu)) & 0x0Fu]);
+    }
+    return crc;
+}
+
+size_t kaf_cobs_encode(const uint8_t *in, size_t n, uint8_t *out)
+{
+    size_t w = 1, code_at = 0, i;
+    uint8_t code = 1;
+    for (i = 0; i < n; ++i) {
+        if (in[i] != 0u) {
+            out[w++] = in[i];
+            ++code;
+        }
+        if (in[i] == 0u || code == 0xFFu) {
+            out[code_at] = code;
+            code = 1;
+            code_at = w;
+            if (in[i] == 0u || i + 1u < n) {
+                ++w;
+            }
+        }
+    }
+    if (code_at < w) {
+        out[code_at] = code;
+    }
+    return w;
+}
+
+int kaf_cobs_decode(const uint8_t *in, size_t n, uint8_t *out, size_t cap, size_t *out_n)
+{
+    size_t i = 0, w = 0, k;
+    if (n == 0u) {
+        return -1;
+    }
+    while (i < n) {
+        uint8_t code = in[i];
+        if (code == 0u || (size_t)code > n - i) {
+            return -1;
+        }
+        for (k = 1; k < code; ++k) {
+            if (in[i + k] == 0u || w >= cap) {
+                return -1;
+            }
+            out[w++] = in[i + k];
+        }
+        i += code;
+        if (code != 0xFFu && i < n) {
+            if (w >= cap) {
+                return -1;
+            }
+            out[w++] = 0u;
+        }
+    }
+    *out_n = w;
+    return 0;
+}
+
+size_t kaf_frame_encode(const uint8_t *payload, size_t n, uint8_t *out, size_t cap)
+{
+    uint8_t body[KAF_PROTO_MAX_BODY];
+    uint16_t crc;
+    size_t len;
+    if (n < 2u || n > KAF_PROTO_MAX_PAYLOAD || cap < n + 2u + (n + 2u) / 254u + 3u) {
+        return 0;
+    }
+    memcpy(body, payload, n);
+    crc = kaf_crc16(payload, n, 0xFFFFu);
+    body[n] = (uint8_t)(crc & 0xFFu);
+    body[n + 1u] = (uint8_t)(crc >> 8);
+    out[0] = 0u;
+    len = kaf_cobs_encode(body, n + 2u, out + 1);
+    out[len + 1u] = 0u;
+    return len + 2u;
+}
+
+int kaf_frame_decode(const uint8_t *enc, size_t n, uint8_t *payload, size_t *payload_n)
+{
+    size_t len;
+    uint16_t crc;
+    if (n > KAF_PROTO_MAX_ENCODED) {
+        return -1;
+    }
+    if (kaf_cobs_decode(enc, n, payload, KAF_PROTO_MAX_BODY, &len) != 0) {
+        return -2;
+    }
+    if (len < 4u) {
+        return -3;
+    }
+    crc = (uint16_t)(payload[len - 2u] | (uint16_t)(payload[len - 1u] << 8));
+    if (kaf_crc16(payload, len - 2u, 0xFFFFu) != crc) {
+        return -4;
+    }
+    *payload_n = len - 2u;
+    return 0;
+}
+
+void kaf_frame_decoder_init(KafFrameDecoder *d)
+{
+    memset(d, 0, sizeof *d);
+}
+
+int kaf_frame_decoder_feed(KafFrameDecoder *d, uint8_t byte, uint8_t *payload, size_t *n)
+{
+    int ok = 0;
+    if (byte == 0u) {
+        if (d->skipping) {
+            d->skipping = 0; /* end of an overlong stretch, already counted */
+        } else if (d->len > 0u) {
+            if (kaf_frame_decode(d->buf, d->len, payload, n) == 0) {
+                ++d->frames;
+                ok = 1;
+            } else {
+                ++d->bad_frames;
+            }
+        }
+        d->len = 0;
+        return ok;
+    }
+    if (d->skipping) {
+        return 0;
+    }
+    if (d->len >= KAF_PROTO_MAX_ENCODED) {
+        ++d->bad_frames;
+        d->skipping = 1;
+        d->len = 0;
+        return 0;
+    }
+    d->buf[d->len++] = byte;
+    return 0;
+}
+
+/* ============================================================================================
+ * Layout hash
+ * ========================================================================================== */
+uint32_t kaf_fnv1a32(const uint8_t *data, size_t n, uint32_t h)
+{
+    size_t i;
+    for (i = 0; i < n; ++i) {
+        h = (h ^ data[i]) * 0x01000193u;
+    }
+    return h;
+}
+
+static uint32_t fnv_str(const char *s, uint32_t h)
+{
+    return kaf_fnv1a32((const uint8_t *)s, strlen(s), h);
+}
+
+/* decimal digits of v into out (room for 11 bytes), NUL-terminated */
+static void u32_text(uint32_t v, char *out)
+{
+    char tmp[11];
+    int n = 0, i = 0;
+    do {
+        tmp[n++] = (char)('0' + (int)(v % 10u));
+        v /= 10u;
+    } while (v != 0u);
+    while (n > 0) {
+        out[i++] = tmp[--n];
+    }
+    out[i] = '\0';
+}
+
+const char *kaf_proto_layout(void)
+{
+    return KAF_PROTO_LAYOUT;
+}
+
+uint32_t kaf_proto_layout_hash(void)
+{
+    char num[11];
+    int32_t i, n = kaf_ctrl_param_count();
+    uint32_t h = fnv_str(KAF_PROTO_LAYOUT ";params=", 0x811C9DC5u);
+    u32_text((uint32_t)n, num);
+    h = fnv_str(num, h);
+    h = fnv_str(":", h);
+    for (i = 0; i < n; ++i) {
+        const KafCtrlParamInfo *info = kaf_ctrl_param_info(i);
+        if (i > 0) {
+            h = fnv_str(",", h);
+        }
+        h = fnv_str(info->name, h);
+        h = fnv_str(info->type == KAF_PARAM_DOUBLE ? ":D" : ":I", h);
+    }
+    return h;
+}
+
+/* ============================================================================================
+ * Little-endian field access
+ * ========================================================================================== */
+typedef struct Wr {
+    uint8_t *p;
+    size_t n;
+} Wr;
+
+static void put_u8(Wr *w, uint32_t v) { w->p[w->n++] = (uint8_t)(v & 0xFFu); }
+static void put_u16(Wr *w, uint32_t v)
+{
+    put_u8(w, v);
+    put_u8(w, v >> 8);
+}
+static void put_u32(Wr *w, uint32_t v)
+{
+    put_u16(w, v & 0xFFFFu);
+    put_u16(w, v >> 16);
+}
+static void put_i32(Wr *w, int32_t v) { put_u32(w, (uint32_t)v); }
+static void put_f32(Wr *w, double v)
+{
+    float f = (float)v;
+    uint32_t u;
+    memcpy(&u, &f, sizeof u);
+    put_u32(w, u);
+}
+
+static uint32_t get_u16(const uint8_t *p) { return (uint32_t)p[0] | ((uint32_t)p[1] << 8); }
+static uint32_t get_u32(const uint8_t *p) { return get_u16(p) | (get_u16(p + 2) << 16); }
+static int32_t get_i32(const uint8_t *p)
+{
+    uint32_t u = get_u32(p);
+    int32_t v;
+    memcpy(&v, &u, sizeof v);
+    return v;
+}
+static uint64_t get_u64(const uint8_t *p)
+{
+    return (uint64_t)get_u32(p) | ((uint64_t)get_u32(p + 4) << 32);
+}
+
+/* ============================================================================================
+ * Messages without stdio
+ * ========================================================================================== */
+typedef struct Txt {
+    char *buf;
+    size_t cap, len;
+} Txt;
+
+static void txt_str(Txt *t, const char *s)
+{
+    for (; *s != '\0' && t->len + 1u < t->cap; ++s) {
+        t->buf[t->len++] = *s;
+    }
+    t->buf[t->len] = '\0';
+}
+
+static void txt_u32(Txt *t, uint32_t v)
+{
+    char num[11];
+    u32_text(v, num);
+    txt_str(t, num);
+}
+
+static void txt_i32(Txt *t, int32_t v)
+{
+    if (v < 0) {
+        txt_str(t, "-");
+        txt_u32(t, (uint32_t)(-(v + 1)) + 1u);
+    } else {
+        txt_u32(t, (uint32_t)v);
+    }
+}
+
+static Txt txt_begin(KafBoard *b)
+{
+    Txt t;
+    t.buf = b->msg;
+    t.cap = sizeof b->msg;
+    t.len = 0;
+    b->msg[0] = '\0';
+    return t;
+}
+
+static void board_log(KafBoard *b)
+{
+    if (b->io.log != NULL) {
+        b->io.log(b->io.ctx, b->msg);
+    }
+}
+
+/* ============================================================================================
+ * Board session
+ * ========================================================================================== */
+uint32_t kaf_board_sizeof(void) { return (uint32_t)sizeof(KafBoard); }
+
+static void apply_pwm(KafBoard *b, const int32_t pwm[KAF_N_MOTORS])
+{
+    memcpy(b->pwm_applied, pwm, sizeof b->pwm_applied);
+    b->io.set_pwm(b->io.ctx, b->pwm_applied);
+}
+
+static void pwm_off(KafBoard *b)
+{
+    static const int32_t zero[KAF_N_MOTORS] = {0, 0, 0};
+    apply_pwm(b, zero);
+}
+
+void kaf_board_init(KafBoard *b, const KafBoardIo *io, const char *name, uint8_t major,
+                    uint8_t minor, uint8_t patch)
+{
+    size_t n = strlen(name);
+    memset(b, 0, sizeof *b);
+    b->io = *io;
+    if (n > 16u) {
+        n = 16u;
+    }
+    memcpy(b->name, name, n);
+    b->fw_version[0] = major;
+    b->fw_version[1] = minor;
+    b->fw_version[2] = patch;
+    b->layout_hash = kaf_proto_layout_hash();
+    b->default_watchdog_ms = KAF_PROTO_WATCHDOG_MS_DEFAULT;
+    b->state = KAF_STATE_IDLE;
+    b->last_tick = KAF_PROTO_NO_TICK;
+    b->at_start.last_tick = KAF_PROTO_NO_TICK;
+    b->session.last_tick = KAF_PROTO_NO_TICK;
+    kaf_ctrl_default_params(&b->staged);
+    kaf_frame_decoder_init(&b->dec);
+    pwm_off(b);
+}
+
+void kaf_board_set_default_watchdog(KafBoard *b, uint16_t ms)
+{
+    if (ms > 0u) {
+        b->default_watchdog_ms = ms;
+    }
+}
+
+KafBoardStats kaf_board_stats(const KafBoard *b)
+{
+    KafBoardStats s;
+    s.last_tick = b->have_tick ? b->last_tick : KAF_PROTO_NO_TICK;
+    s.steps = b->steps;
+    s.repeats = b->repeats;
+    s.bad_frames = b->dec.bad_frames;
+    s.watchdog_trips = b->watchdog_trips;
+    s.late_ticks = b->late_ticks;
+    return s;
+}
+
+static KafBoardStats session_stats(const KafBoard *b)
+{
+    KafBoardStats s = kaf_board_stats(b), a = b->at_start;
+    s.steps -= a.steps;
+    s.repeats -= a.repeats;
+    s.bad_frames -= a.bad_frames;
+    s.watchdog_trips -= a.watchdog_trips;
+    s.late_ticks -= a.late_ticks;
+    return s;
+}
+
+static void send(KafBoard *b, size_t n)
+{
+    size_t len = kaf_frame_encode(b->tx_payload, n, b->tx, sizeof b->tx);
+    if (len > 0u) {
+        b->io.write(b->io.ctx, b->tx, len);
+    }
+}
+
+static Wr reply(KafBoard *b, uint32_t type, uint8_t seq)
+{
+    Wr w;
+    w.p = b->tx_payload;
+    w.n = 0;
+    put_u8(&w, type);
+    put_u8(&w, seq);
+    return w;
+}
+
+/* ERROR with the text in b->msg */
+static void send_error(KafBoard *b, uint8_t seq, uint32_t code, uint8_t request, int32_t detail)
+{
+    Wr w = reply(b, KAF_MSG_ERROR, seq);
+    size_t n = strlen(b->msg);
+    put_u8(&w, code);
+    put_u8(&w, request);
+    put_u16(&w, (uint32_t)detail & 0xFFFFu);
+    if (n > KAF_PROTO_MAX_PAYLOAD - KAF_MSG_ERROR_HEAD_SIZE) {
+        n = KAF_PROTO_MAX_PAYLOAD - KAF_MSG_ERROR_HEAD_SIZE;
+    }
+    memcpy(w.p + w.n, b->msg, n);
+    send(b, w.n + n);
+}
+
+static void error_text(KafBoard *b, uint8_t seq, uint32_t code, uint8_t request, int32_t detail,
+                       const char *text)
+{
+    Txt t = txt_begin(b);
+    txt_str(&t, text);
+    send_error(b, seq, code, request, detail);
+}
+
+static void send_stats(Wr *w, const KafBoardStats *s)
+{
+    put_u32(w, s->last_tick);
+    put_u32(w, s->steps);
+    put_u32(w, s->repeats);
+    put_u32(w, s->bad_frames);
+    put_u32(w, s->watchdog_trips);
+    put_u32(w, s->late_ticks);
+}
+
+static void on_hello(KafBoard *b, const uint8_t *p, size_t n)
+{
+    Wr w;
+    KafBoardStats s;
+    int j;
+    if (n != KAF_MSG_HELLO_SIZE) {
+        error_text(b, p[1], KAF_ERR_LENGTH, p[0], (int32_t)n, "HELLO must be 8 bytes");
+        return;
+    }
+    b->hash_ok = get_u32(p + 4) == b->layout_hash;
+    if (b->state != KAF_STATE_RUNNING) {
+        /* a new handshake: staged parameters back to the defaults */
+        b->state = b->hash_ok ? KAF_STATE_READY : KAF_STATE_IDLE;
+        kaf_ctrl_default_params(&b->staged);
+    }
+    w = reply(b, KAF_MSG_HELLO_REPLY, p[1]);
+    put_u16(&w, KAF_PROTO_VERSION);
+    memcpy(w.p + w.n, b->name, 16);
+    w.n += 16u;
+    put_u8(&w, b->fw_version[0]);
+    put_u8(&w, b->fw_version[1]);
+    put_u8(&w, b->fw_version[2]);
+    put_u8(&w, b->state);
+    put_u32(&w, b->layout_hash);
+    put_u16(&w, (uint32_t)kaf_ctrl_param_count());
+    put_u16(&w, KAF_PROTO_MAX_PAYLOAD);
+    put_u16(&w, b->state == KAF_STATE_RUNNING ? b->watchdog_ms : b->default_watchdog_ms);
+    put_u8(&w, b->state == KAF_STATE_RUNNING ? b->flags : 0u);
+    s = kaf_board_stats(b);
+    send_stats(&w, &s);
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        put_i32(&w, b->pwm_applied[j]);
+    }
+    send(b, w.n);
+}
+
+static void on_config(KafBoard *b, const uint8_t *p, size_t n)
+{
+    uint32_t count, k;
+    Wr w;
+    if (n < KAF_MSG_CONFIG_HEAD_SIZE ||
+        n != KAF_MSG_CONFIG_HEAD_SIZE + (size_t)p[2] * KAF_MSG_CONFIG_ENTRY_SIZE) {
+        error_text(b, p[1], KAF_ERR_LENGTH, p[0], (int32_t)n,
+                   "CONFIG must be 3 + 10*count bytes");
+        return;
+    }
+    if (b->state == KAF_STATE_RUNNING) {
+        error_text(b, p[1], KAF_ERR_STATE, p[0], -1, "CONFIG while a session runs: send STOP first");
+        return;
+    }
+    if (!b->hash_ok) {
+        error_text(b, p[1], KAF_ERR_LAYOUT, p[0], -1,
+                   "no HELLO with this board's layout hash: the PC and the firmware were built "
+                   "from different protocol layouts or parameter tables");
+        return;
+    }
+    count = p[2];
+    /* validate every entry first: a CONFIG frame applies all or nothing */
+    for (k = 0; k < count; ++k) {
+        const uint8_t *e = p + KAF_MSG_CONFIG_HEAD_SIZE + k * KAF_MSG_CONFIG_ENTRY_SIZE;
+        uint32_t index = get_u16(e);
+        const KafCtrlParamInfo *info = kaf_ctrl_param_info((int32_t)index);
+        if (info == NULL) {
+            Txt t = txt_begin(b);
+            txt_str(&t, "parameter index ");
+            txt_u32(&t, index);
+            txt_str(&t, " is not in the table (");
+            txt_u32(&t, (uint32_t)kaf_ctrl_param_count());
+            txt_str(&t, " parameters)");
+            send_error(b, p[1], KAF_ERR_PARAM_INDEX, p[0], (int32_t)index);
+            return;
+        }
+        if (info->type == KAF_PARAM_INT32) {
+            uint64_t u = get_u64(e + 2);
+            if (u > 0x7FFFFFFFu && u < 0xFFFFFFFF80000000u) {
+                Txt t = txt_begin(b);
+                txt_str(&t, info->name);
+                txt_str(&t, " is an int32: the value does not fit");
+                send_error(b, p[1], KAF_ERR_PARAM_VALUE, p[0], (int32_t)index);
+                return;
+            }
+        }
+    }
+    for (k = 0; k < count; ++k) {
+        const uint8_t *e = p + KAF_MSG_CONFIG_HEAD_SIZE + k * KAF_MSG_CONFIG_ENTRY_SIZE;
+        const KafCtrlParamInfo *info = kaf_ctrl_param_info((int32_t)get_u16(e));
+        unsigned char *at = (unsigned char *)&b->staged + info->offset;
+        uint64_t u = get_u64(e + 2);
+        if (info->type == KAF_PARAM_INT32) {
+            int32_t v = (int32_t)get_i32(e + 2); /* low word of the int64: range checked above */
+            memcpy(at, &v, sizeof v);
+        } else {
+            double v;
+            memcpy(&v, &u, sizeof v);
+            memcpy(at, &v, sizeof v);
+        }
+    }
+    w = reply(b, KAF_MSG_CONFIG_ACK, p[1]);
+    put_u8(&w, count);
+    send(b, w.n);
+}
+
+/* index of the parameter a kaf_ctrl_init message "<name> = ..." names, or -1 */
+static int32_t param_named(const char *msg)
+{
+    int32_t i, n = kaf_ctrl_param_count();
+    for (i = 0; i < n; ++i) {
+        const char *name = kaf_ctrl_param_info(i)->name;
+        size_t len = strlen(name);
+        if (strncmp(msg, name, len) == 0 && msg[len] == ' ') {
+            return i;
+        }
+    }
+    return -1;
+}
+
+static void send_start_ack(KafBoard *b, uint8_t seq)
+{
+    Wr w = reply(b, KAF_MSG_START_ACK, seq);
+    put_u16(&w, b->watchdog_ms);
+    put_u32(&w, b->tick_us);
+    send(b, w.n);
+}
+
+static void on_start(KafBoard *b, const uint8_t *p, size_t n, uint32_t now)
+{
+    uint32_t flags, wd;
+    double tick_us;
+    if (n != KAF_MSG_START_SIZE) {
+        error_text(b, p[1], KAF_ERR_LENGTH, p[0], (int32_t)n, "START must be 5 bytes");
+        return;
+    }
+    if (b->state == KAF_STATE_RUNNING) {
+        if (p[1] == b->start_seq) { /* our START_ACK was lost: answer again */
+            send_start_ack(b, p[1]);
+        } else {
+            error_text(b, p[1], KAF_ERR_STATE, p[0], -1, "a session is already running: send STOP first");
+        }
+        return;
+    }
+    if (!b->hash_ok) {
+        error_text(b, p[1], KAF_ERR_LAYOUT, p[0], -1,
+                   "no HELLO with this board's layout hash: the PC and the firmware were built "
+                   "from different protocol layouts or parameter tables");
+        return;
+    }
+    flags = p[2];
+    if ((flags & ~(uint32_t)(KAF_START_PACED | KAF_START_BOARD_SENSORS)) != 0u ||
+        ((flags & KAF_START_BOARD_SENSORS) != 0u && b->io.read_sensors == NULL)) {
+        Txt t = txt_begin(b);
+        txt_str(&t, "START flags ");
+        txt_u32(&t, flags);
+        txt_str(&t, (flags & KAF_START_BOARD_SENSORS) != 0u && b->io.read_sensors == NULL
+                        ? ": this board has no sensors of its own"
+                        : ": unknown flag bits");
+        send_error(b, p[1], KAF_ERR_UNSUPPORTED, p[0], (int32_t)flags);
+        return;
+    }
+    if (kaf_ctrl_init(&b->ctrl, &b->staged, b->msg, sizeof b->msg) != KAF_OK) {
+        send_error(b, p[1], KAF_ERR_PARAM_INIT, p[0], param_named(b->msg));
+        return;
+    }
+    wd = get_u16(p + 3);
+    b->watchdog_ms = (uint16_t)(wd != 0u ? wd : b->default_watchdog_ms);
+    b->watchdog_us = (uint32_t)b->watchdog_ms * 1000u;
+    tick_us = b->staged.tick_s * 1e6 + 0.5;
+    b->tick_us = (uint32_t)tick_us;
+    b->flags = (uint8_t)flags;
+    b->start_seq = p[1];
+    b->have_tick = 0;
+    b->last_tick = KAF_PROTO_NO_TICK;
+    b->wd_fired = 0;
+    b->last_sensors_us = now;
+    b->last_step_us = now;
+    b->at_start = kaf_board_stats(b);
+    b->state = KAF_STATE_RUNNING;
+    pwm_off(b);
+    send_start_ack(b, p[1]);
+}
+
+static void send_actuate(KafBoard *b, uint8_t seq, uint32_t flags)
+{
+    const KafCtrlOutputs *o = &b->last_out;
+    Wr w = reply(b, KAF_MSG_ACTUATE, seq);
+    int j;
+    put_u32(&w, b->last_tick);
+    put_u8(&w, flags);
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        put_i32(&w, o->pwm[j]);
+    }
+    for (j = 0; j < KAF_N_JOINTS; ++j) {
+        put_f32(&w, o->ref[j]);
+    }
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        put_f32(&w, o->torque_est[j]);
+    }
+    put_u32(&w, o->status);
+    put_u8(&w, o->phase);
+    put_i32(&w, o->cycle);
+    send(b, w.n);
+}
+
+static void on_sensors(KafBoard *b, const uint8_t *p, size_t n, uint32_t now)
+{
+    uint32_t tick, flags = 0;
+    KafCtrlInputs in;
+    int j;
+    if (n != KAF_MSG_SENSORS_SIZE) {
+        error_text(b, p[1], KAF_ERR_LENGTH, p[0], (int32_t)n, "SENSORS must be 34 bytes");
+        return;
+    }
+    if (b->state != KAF_STATE_RUNNING) {
+        error_text(b, p[1], KAF_ERR_STATE, p[0], -1, "no session is running: send START first");
+        return;
+    }
+    tick = get_u32(p + 2);
+    if (b->have_tick && tick == b->last_tick) { /* a retry: the cached reply, no step */
+        b->last_sensors_us = now;
+        ++b->repeats;
+        send_actuate(b, p[1], KAF_ACT_REPLAY | (b->wd_fired ? KAF_ACT_WATCHDOG : 0u));
+        return;
+    }
+    if (b->have_tick && tick != b->last_tick + 1u) {
+        Txt t = txt_begin(b);
+        txt_str(&t, "SENSORS tick ");
+        txt_u32(&t, tick);
+        txt_str(&t, " after tick ");
+        txt_u32(&t, b->last_tick);
+        txt_str(&t, ": expected the same tick (a retry) or the next one");
+        send_error(b, p[1], KAF_ERR_TICK, p[0], -1);
+        return;
+    }
+    if ((b->flags & KAF_START_PACED) != 0u && b->have_tick &&
+        (uint32_t)(now - b->last_step_us) > b->tick_us + b->tick_us / 2u) {
+        ++b->late_ticks;
+        flags |= KAF_ACT_LATE;
+    }
+    if ((b->flags & KAF_START_BOARD_SENSORS) != 0u) {
+        b->io.read_sensors(b->io.ctx, &in);
+    } else {
+        for (j = 0; j < KAF_N_JOINTS; ++j) {
+            in.enc_counts[j] = get_i32(p + 6 + 4 * j);
+        }
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            in.adc_codes[j] = get_i32(p + 22 + 4 * j);
+        }
+    }
+    kaf_ctrl_step(&b->ctrl, &in, &b->last_out);
+    b->have_tick = 1;
+    b->last_tick = tick;
+    ++b->steps;
+    b->last_sensors_us = now;
+    b->last_step_us = now;
+    if (b->wd_fired) {
+        flags |= KAF_ACT_WATCHDOG;
+        b->wd_fired = 0;
+    }
+    apply_pwm(b, b->last_out.pwm);
+    send_actuate(b, p[1], flags);
+}
+
+static void on_stop(KafBoard *b, const uint8_t *p, size_t n)
+{
+    Wr w;
+    if (n != KAF_MSG_STOP_SIZE) {
+        error_text(b, p[1], KAF_ERR_LENGTH, p[0], (int32_t)n, "STOP must be 2 bytes");
+        return;
+    }
+    pwm_off(b);
+    if (b->state == KAF_STATE_RUNNING) {
+        b->session = session_stats(b);
+        b->state = b->hash_ok ? KAF_STATE_READY : KAF_STATE_IDLE;
+    }
+    w = reply(b, KAF_MSG_STOP_ACK, p[1]);
+    send_stats(&w, &b->session);
+    send(b, w.n);
+}
+
+static void handle(KafBoard *b, const uint8_t *p, size_t n, uint32_t now)
+{
+    switch (p[0]) {
+    case KAF_MSG_HELLO: on_hello(b, p, n); break;
+    case KAF_MSG_CONFIG: on_config(b, p, n); break;
+    case KAF_MSG_START: on_start(b, p, n, now); break;
+    case KAF_MSG_SENSORS: on_sensors(b, p, n, now); break;
+    case KAF_MSG_STOP: on_stop(b, p, n); break;
+    default:
+        if ((p[0] & KAF_MSG_REPLY) == 0u) { /* never answer a reply type: no echo storms */
+            Txt t = txt_begin(b);
+            txt_str(&t, "unknown message type ");
+            txt_u32(&t, p[0]);
+            send_error(b, p[1], KAF_ERR_UNKNOWN_TYPE, p[0], -1);
+        }
+        break;
+    }
+}
+
+void kaf_board_poll(KafBoard *b, uint32_t now_us)
+{
+    Txt t;
+    int j;
+    if (b->state != KAF_STATE_RUNNING || !b->have_tick || b->wd_fired ||
+        (uint32_t)(now_us - b->last_sensors_us) < b->watchdog_us) {
+        return;
+    }
+    b->wd_fired = 1;
+    ++b->watchdog_trips;
+    t = txt_begin(b);
+    txt_str(&t, "watchdog: no SENSORS for ");
+    txt_u32(&t, b->watchdog_ms);
+    txt_str(&t, " ms after tick ");
+    txt_u32(&t, b->last_tick);
+    txt_str(&t, ": PWM zeroed (was");
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        txt_str(&t, " ");
+        txt_i32(&t, b->pwm_applied[j]);
+    }
+    txt_str(&t, ")");
+    pwm_off(b);
+    board_log(b);
+}
+
+void kaf_board_rx(KafBoard *b, const uint8_t *data, size_t n, uint32_t now_us)
+{
+    size_t i, len;
+    kaf_board_poll(b, now_us);
+    for (i = 0; i < n; ++i) {
+        if (kaf_frame_decoder_feed(&b->dec, data[i], b->rx, &len)) {
+            handle(b, b->rx, len, now_us);
+        }
+    }
+}

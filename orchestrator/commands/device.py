@@ -1,0 +1,113 @@
+"""``kafsim device``: the controller board on a serial port (real or emulated).
+
+    kafsim device ports                 list serial ports (the Due's native port is marked)
+    kafsim device hello PORT            the board's HELLO: firmware, version, layout hash, tick
+    kafsim device emulate [--baud N]    run the emulated board on a pty until Ctrl-C
+
+The protocol is ``docs/protocol.md``; running against a real board, ``docs/hil.md``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["register", "DUE_USB_IDS"]
+
+#: Arduino Due USB ids (vendor 0x2341): native port and programming port (16U2)
+DUE_USB_IDS = {(0x2341, 0x003E): "Arduino Due native USB port (use this one)",
+               (0x2341, 0x003D): "Arduino Due programming port (not for the bridge: 4 ms "
+                                 "flushes, resets on open)"}
+
+
+#: baud rates the emulator can set on its pty (cosmetic: a pty has no baud rate)
+_EMULATOR_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 1000000, 2000000)
+
+
+def register(sub):
+    p = sub.add_parser("device", help="the controller board on a serial port: ports, hello, emulate",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    dsub = p.add_subparsers(dest="device_command", metavar="SUBCOMMAND")
+
+    q = dsub.add_parser("ports", help="list serial ports")
+    q.set_defaults(func=run_ports)
+
+    h = dsub.add_parser("hello", help="print the board's HELLO (name, version, layout hash, tick)")
+    h.add_argument("port", metavar="PORT", help="serial device, pty path or pyserial URL")
+    h.add_argument("--baud", type=int, default=921600, help="baud rate (default 921600; "
+                   "ignored by the Due's native USB port)")
+    h.add_argument("--timeout", type=float, default=0.2, help="seconds to wait per attempt (default 0.2)")
+    h.set_defaults(func=run_hello)
+
+    e = dsub.add_parser("emulate", help="run the emulated board on a pty (prints its path; Ctrl-C stops)")
+    e.add_argument("--baud", type=int, default=921600, help="baud rate set on the pty (default 921600)")
+    e.add_argument("--watchdog-ms", type=int, default=None,
+                   help="default watchdog of the emulated board (ms; default 100)")
+    e.set_defaults(func=run_emulate)
+    p.set_defaults(func=lambda args: _no_subcommand(p))
+
+
+def _no_subcommand(parser) -> int:
+    parser.print_help()
+    return 2
+
+
+def run_ports(args) -> int:
+    from serial.tools import list_ports
+
+    ports = sorted(list_ports.comports(), key=lambda p: p.device)
+    if not ports:
+        print("no serial ports found (the emulated board: kafsim device emulate)")
+        return 0
+    for p in ports:
+        note = DUE_USB_IDS.get((p.vid, p.pid), "")
+        desc = p.description if p.description and p.description != "n/a" else ""
+        hwid = p.hwid if p.hwid and p.hwid != "n/a" else ""
+        print("  ".join(x for x in (p.device, desc, hwid, f"<- {note}" if note else "") if x))
+    return 0
+
+
+def run_hello(args) -> int:
+    from hw_bridge import protocol as P
+    from hw_bridge.serial_slave import query_hello
+    from orchestrator.errors import InputError, check_range
+
+    timeout = check_range("--timeout", args.timeout, 0.0, 60.0, lo_open=True, unit="s")
+    if args.baud <= 0:
+        raise InputError("--baud", args.baud, "a positive whole number")
+    h = query_hello(args.port, args.baud, timeout_s=timeout)
+    ours = P.layout_hash()
+    same = h.layout_hash == ours
+    s = h.stats
+    print(f"board:        {h.name} {'.'.join(map(str, h.firmware_version))} (protocol {h.version})")
+    print(f"layout hash:  {h.layout_hash:#010x} "
+          + ("(matches this kafsim)" if same else
+             f"(DIFFERS from this kafsim's {ours:#010x}: rebuild and flash the firmware, docs/hil.md)"))
+    print(f"parameters:   {h.n_params}")
+    print(f"state:        {P.State.NAMES.get(h.state, h.state)}")
+    print(f"tick:         {'none' if h.tick is None else h.tick}")
+    print(f"watchdog:     {h.watchdog_ms} ms")
+    print(f"counters:     {s.steps} steps, {s.repeats} repeated ticks, {s.bad_frames} bad frames, "
+          f"{s.watchdog_trips} watchdog trips, {s.late_ticks} late ticks")
+    print(f"pwm applied:  {' '.join(map(str, h.pwm_applied))}")
+    return 0 if same else 1
+
+
+def run_emulate(args) -> int:
+    from hw_bridge.emulator import start_emulator
+    from orchestrator.errors import InputError
+
+    if args.watchdog_ms is not None and not 1 <= args.watchdog_ms <= 65535:
+        raise InputError("--watchdog-ms", args.watchdog_ms, "1 to 65535 ms")
+    if args.baud not in _EMULATOR_BAUDS:
+        raise InputError("--baud", args.baud, f"one of {', '.join(map(str, _EMULATOR_BAUDS))}")
+    emu = start_emulator(baud=args.baud, watchdog_ms=args.watchdog_ms, echo_stderr=True)
+    print(emu.port, flush=True)
+    print(f"emulated board on {emu.port}; Ctrl-C stops it", file=sys.stderr, flush=True)
+    try:
+        emu.process.wait()
+    except KeyboardInterrupt:
+        pass
+    finally:
+        emu.stop()
+    return 0

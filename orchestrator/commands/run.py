@@ -1,0 +1,165 @@
+"""``kafsim run``: a co-simulated passive-assistance session (paper sec. 4.2 / 5.3).
+
+SCENARIO is a preset (scenarios/*.toml: paper-sim, paper-experiment, paper-sine, ...) or a TOML
+file. Prints RMS tracking errors against the paper's Figure 11 bounds, peak torques and currents,
+the ROM reached, events, steps, wall time and real-time factor. Exit status: 0 session completed,
+3 a safety trip ended it, 2 bad input, 1 a runtime failure (FMU error, lost serial link).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+import warnings
+
+import numpy as np
+
+from orchestrator.errors import InputError, check_range
+
+__all__ = ["register"]
+
+
+def register(sub):
+    p = sub.add_parser("run", help="run a co-simulated session (default: paper-sim, subject 2)",
+                       description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    p.add_argument("scenario", nargs="?", default="paper-sim", metavar="SCENARIO|PRESET")
+    p.add_argument("--subject", type=int, help="subject preset 1, 2 or 3 (paper sec. 4.2)")
+    p.add_argument("--duration", type=float, metavar="S", help="stop after S seconds of simulated time")
+    p.add_argument("--tick-us", type=int, metavar="N", help="firmware tick in microseconds (default 1000)")
+    p.add_argument("--order", choices=["firmware", "jacobi"], help="co-simulation step order (docs/cosimulation.md)")
+    p.add_argument("--no-quantisation", action="store_true",
+                   help="ideal encoders, ADC and PWM (24-bit resolution on every stage)")
+    p.add_argument("--controller", default="fmu", metavar="fmu|emulator|serial:PORT[@BAUD]",
+                   help="the controller: the FMU (default), the emulated board, or a real board")
+    p.add_argument("--summary-json", metavar="FILE", help="write the run summary as JSON")
+    p.add_argument("--plot", metavar="FILE.png", help="Figure 11/14-like plot: reference vs measured, torques")
+    p.add_argument("--record", metavar="FILE", help="MCAP recording path (default recordings/<UTC>_<scenario>_s<N>.mcap)")
+    p.add_argument("--no-record", action="store_true", help="do not write an MCAP recording")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.set_defaults(func=run)
+
+
+def _resolve(args):
+    from orchestrator.scenario import load_scenario
+    sc = load_scenario(args.scenario)
+    if args.subject is not None:
+        if args.subject not in (1, 2, 3):
+            raise InputError("--subject", args.subject, "one of 1, 2, 3 (paper sec. 4.2)")
+        sc = sc.with_overrides(subject=args.subject)
+        sc.mass = sc.height = None
+    if args.duration is not None:
+        check_range("--duration", args.duration, 0.0, 36000.0, lo_open=True, unit="s")
+    if args.tick_us is not None:
+        from orchestrator.errors import check_int
+        sc = sc.with_overrides(tick_us=check_int("--tick-us", args.tick_us, 100, 100000))
+    if args.order:
+        sc = sc.with_overrides(order=args.order)
+    if args.no_quantisation:
+        from orchestrator.transforms import QuantisationConfig
+        sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False, 0.0, sc.quantisation.seed))
+    if args.controller != "fmu" and args.controller != "emulator" and not args.controller.startswith("serial:"):
+        raise InputError("--controller", args.controller, "fmu, emulator or serial:PORT[@BAUD]")
+    return sc
+
+
+def run(args) -> int:
+    from orchestrator.output import atomic_write_text, progress, save_figure
+    from orchestrator.session import run_session, session_length_s, controller_parameters, summarise
+
+    sc = _resolve(args)
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        from fmus.plant.model import subject_mass_height
+        subject_mass_height(sc.subject, sc.mass, sc.height)   # validates, warns for subject 1
+    for w in caught:
+        print(f"kafsim run: warning: {w.message}", file=sys.stderr)
+    length = args.duration or sc.duration_s or session_length_s(controller_parameters(sc))
+    recorder, rec_path = _recorder(args, sc)
+    try:
+        with progress(f"{sc.name} (subject {sc.subject or 'custom'})", round(length * 1e6 / sc.tick_us),
+                      quiet=args.quiet) as advance:
+            res = run_session(sc, controller=args.controller, duration_s=args.duration, recorder=recorder,
+                              progress=advance)
+    finally:
+        if recorder is not None:
+            recorder.close()
+    res.recording = rec_path
+    summary = summarise(res)
+    _print_report(res, summary)
+    if args.summary_json:
+        atomic_write_text(args.summary_json, json.dumps(summary, indent=2) + "\n")
+    if args.plot:
+        save_figure(args.plot, lambda fig: _plot(fig, res), size=(12, 10))
+        print(f"wrote {args.plot}")
+    if rec_path is not None:
+        print(f"recording: {rec_path}\nview it:   kafsim view {rec_path}")
+    if res.error is not None:
+        print(f"kafsim run: error: {res.error}", file=sys.stderr)
+    return res.exit_code
+
+
+def _recorder(args, sc):
+    """The MCAP recorder (issue 5), or None with --no-record."""
+    if args.no_record:
+        return None, None
+    try:
+        from orchestrator.recording_glue import open_recorder
+    except ImportError:
+        return None, None
+    return open_recorder(args.record, sc)
+
+
+def _print_report(res, summary):
+    from orchestrator.output import print_table
+    from orchestrator.session import PAPER_RMS_BOUNDS_DEG, peak_currents
+    rows = []
+    currents = peak_currents(res)
+    for j in ("theta", "phi", "alpha", "psi"):
+        rms = summary["rms_deg"].get(j)
+        bound = PAPER_RMS_BOUNDS_DEG.get(j)
+        verdict = "" if rms is None else ("meets" if rms < bound else "EXCEEDS")
+        lo, hi = summary["rom_deg"][j]
+        rows.append([j, "-" if rms is None else f"{rms:.3f}", f"< {bound}" if bound else "-", verdict,
+                     f"{summary['peak_torque_nm'][j]:.2f}", f"{currents[j]:.3f}" if j in currents else "-",
+                     f"{lo:.1f} .. {hi:.1f}"])
+    print_table(f"Session {summary['scenario']}, subject {summary['subject'] if summary['subject'] else 'custom'} "
+                f"(tick {summary['tick_s'] * 1e3:g} ms, {res.scenario.order} order)",
+                ["joint", "RMS error (deg)", "paper (Fig. 11)", "", "peak torque (N m)", "peak current (A)",
+                 "ROM reached (deg)"], rows)
+    for e in summary["events"]:
+        if e["level"] != "INFO" or e["text"].startswith(("session", "safety")):
+            print(f"  {e['t']:9.3f} s  {e['level']:5s} {e['text']}")
+    sim = summary["steps"] * summary["tick_s"]
+    print(f"{summary['steps']} steps, {sim:.2f} s simulated in {summary['wall_s']:.2f} s wall "
+          f"(real-time factor {summary['realtime_factor']:.1f}); ended: {res.stop_reason}")
+
+
+def _plot(fig, res):
+    log = res.log
+    t = log.t_ns[: log.n] * 1e-9
+    axes = fig.subplots(4, 2, sharex=True)
+    names = {"theta": "knee F/E $\\theta$", "phi": "A/A $\\varphi$", "alpha": "P/D $\\alpha$", "psi": "S/P $\\psi$"}
+    for i, j in enumerate(("theta", "phi", "alpha", "psi")):
+        ax = axes[i, 0]
+        ax.plot(t, np.degrees(log.column(f"ref_{j}")), "--", lw=1.2, label="reference")
+        ax.plot(t, np.degrees(log.column(j)), lw=1.0, label="measured (plant)")
+        ax.set_ylabel(f"{names[j]} (deg)")
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+    for i, j in enumerate(("theta", "phi", "alpha")):
+        ax = axes[i, 1]
+        ax.plot(t, log.column(f"torque_{j}"), lw=1.0, label="motor torque at the joint")
+        ax.plot(t, log.column(f"torque_est_{j}"), lw=1.0, label="estimated (1.6 Hz filtered current x Kt x N)")
+        ax.set_ylabel(f"$T_{{{j}}}$ (N m)".replace("theta", "\\theta").replace("phi", "\\varphi").replace("alpha", "\\alpha"))
+        ax.grid(alpha=0.3)
+        if i == 0:
+            ax.legend(fontsize=8)
+    ax = axes[3, 1]
+    ax.plot(t, log.column("T_psi"), lw=1.0, color="C2")
+    ax.set_ylabel("$T_\\psi$ (N m)")
+    ax.grid(alpha=0.3)
+    for ax in axes[3]:
+        ax.set_xlabel("time (s)")
+    fig.suptitle(f"{res.scenario.name}, subject {res.scenario.subject}: reference vs measured (cf. paper Figures 11, 14)")

@@ -1,0 +1,154 @@
+"""Observers of a session: the per-tick record row, the in-memory log, the session monitor
+(events from the controller's status word, end of session), and the progress bar.
+
+The record row of tick t_k (columns :data:`RECORD_COLUMNS`) holds the plant as the controller
+sampled it at t_k, what the controller computed from it, and what each side was given. The same
+rows feed the summary metrics and the MCAP recording, so both give the same numbers.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from orchestrator.execution import Observer
+
+__all__ = ["RECORD_COLUMNS", "COLUMN_SOURCES", "RowObserver", "MemoryLog", "SessionMonitor", "ProgressObserver",
+           "STATUS_BITS", "status_text"]
+
+J4 = ("theta", "phi", "alpha", "psi")
+J3 = ("theta", "phi", "alpha")
+#: column -> (where, variable): "c" controller output, "ci" controller input, "p" plant output, "pi" plant input
+COLUMN_SOURCES = {}
+COLUMN_SOURCES.update({f"ref_{j}": ("c", f"ref_{j}") for j in J4})
+COLUMN_SOURCES.update({j: ("p", j) for j in J4})
+COLUMN_SOURCES.update({f"{j}_dot": ("p", f"{j}_dot") for j in J4})
+COLUMN_SOURCES.update({f"torque_{j}": ("p", f"torque_{j}") for j in J3})
+COLUMN_SOURCES["T_psi"] = ("p", "T_psi")
+COLUMN_SOURCES.update({f"duty_{j}": ("pi", f"duty_{j}") for j in J3})
+COLUMN_SOURCES.update({f"voltage_{j}": ("p", f"voltage_{j}") for j in J3})
+COLUMN_SOURCES.update({f"current_{j}": ("p", f"current_{j}") for j in J3})
+COLUMN_SOURCES.update({f"torque_est_{j}": ("c", f"torque_est_{j}") for j in J3})
+COLUMN_SOURCES.update({f"encoder_count_{j}": ("ci", f"encoder_count_{j}") for j in J4})
+COLUMN_SOURCES.update({f"adc_code_{j}": ("ci", f"adc_code_{j}") for j in J3})
+COLUMN_SOURCES.update({"status": ("c", "status"), "phase": ("c", "phase"), "cycle": ("c", "cycle")})
+RECORD_COLUMNS = list(COLUMN_SOURCES)
+
+STATUS_BITS = {0: "running", 1: "dwell", 2: "finished", 3: "tripped", 4: "robot ROM limit", 5: "session ROM limit",
+               6: "tracking error limit", 7: "encoder count jump", 8: "encoder stuck (motor-model mismatch)",
+               9: "invalid parameter"}
+TRIP_CAUSES = (4, 5, 6, 7, 8, 9)
+JOINT_BITS = {16: "theta", 17: "phi", 18: "alpha", 19: "psi"}
+PHASES = {0: "approach", 1: "ramp", 2: "dwell", 3: "finished"}
+
+
+def status_text(word: int) -> str:
+    causes = [STATUS_BITS[b] for b in TRIP_CAUSES if word >> b & 1]
+    joints = [n for b, n in JOINT_BITS.items() if word >> b & 1]
+    return ", ".join(causes) + (f" ({', '.join(joints)})" if joints else "")
+
+
+class RowObserver(Observer):
+    """Builds the record row of each tick and hands it to its sinks (``sink(t_ns, row)``)."""
+
+    def __init__(self, sinks, plant: str = "plant", controller: str = "controller"):
+        self.sinks = list(sinks)
+        self.plant, self.controller = plant, controller
+
+    def setup(self, execution):
+        alg = execution.algorithm
+        self._refs = []
+        for col, (where, var) in COLUMN_SOURCES.items():
+            slave = self.plant if where.startswith("p") else self.controller
+            if where in ("p", "c"):
+                self._refs.append((where, alg.output_ref(f"{slave}.{var}")[1]))
+            else:
+                self._refs.append((where, alg.input_ref(f"{slave}.{var}")[1]))
+        self.row = np.zeros(len(RECORD_COLUMNS))
+
+    def step_complete(self, t_ns, execution):
+        alg = execution.algorithm
+        src = {"p": alg.before[self.plant], "c": alg.outputs[self.controller],
+               "pi": alg.inputs[self.plant], "ci": alg.inputs[self.controller]}
+        row = self.row
+        for k, (where, i) in enumerate(self._refs):
+            row[k] = src[where][i]
+        for sink in self.sinks:
+            sink(t_ns, row)
+
+
+class MemoryLog:
+    """A sink that keeps every row (preallocated, grows by doubling)."""
+
+    def __init__(self, capacity: int = 1024):
+        self.data = np.zeros((capacity, len(RECORD_COLUMNS)))
+        self.t_ns = np.zeros(capacity, dtype=np.int64)
+        self.n = 0
+
+    def __call__(self, t_ns, row):
+        if self.n == len(self.t_ns):
+            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
+            self.t_ns = np.concatenate([self.t_ns, np.zeros_like(self.t_ns)])
+        self.data[self.n] = row
+        self.t_ns[self.n] = t_ns
+        self.n += 1
+
+    def column(self, name: str) -> np.ndarray:
+        return self.data[: self.n, RECORD_COLUMNS.index(name)]
+
+    def columns(self, names) -> np.ndarray:
+        return self.data[: self.n][:, [RECORD_COLUMNS.index(n) for n in names]]
+
+
+class SessionMonitor(Observer):
+    """Turns the controller's status word, phase and cycle into events; ends the session when the
+    controller reports FINISHED, or ``trip_grace_ns`` after a safety trip."""
+
+    def __init__(self, controller: str = "controller", trip_grace_ns: int = 100_000_000):
+        self.controller = controller
+        self.grace = trip_grace_ns
+        self.tripped_at: int | None = None
+        self.trip_text = ""
+
+    def setup(self, execution):
+        alg = execution.algorithm
+        c = self.controller
+        self._i = [alg.output_ref(f"{c}.{v}")[1] for v in ("status", "phase", "cycle")]
+        self._last = None
+        execution.log(execution.start_ns, "INFO", "session start")
+
+    def step_complete(self, t_ns, execution):
+        out = execution.algorithm.outputs[self.controller]
+        status, phase, cycle = (int(out[i]) for i in self._i)
+        last = self._last
+        if last is None or phase != last[1] or cycle != last[2]:
+            if phase == 3:
+                pass
+            elif last is None or phase != last[1]:
+                where = f"cycle {cycle + 1}" if cycle >= 0 else "start"
+                execution.log(t_ns, "INFO", f"phase {PHASES.get(phase, phase)} ({where})")
+        if status >> 3 & 1 and self.tripped_at is None:
+            self.tripped_at = t_ns
+            self.trip_text = status_text(status)
+            execution.log(t_ns, "ERROR", f"safety trip: {self.trip_text}; PWM set to zero")
+            execution.request_stop(t_ns + self.grace, "safety trip")
+        elif status >> 2 & 1 and (last is None or not last[0] >> 2 & 1):
+            execution.log(t_ns, "INFO", "session finished")
+            execution.request_stop(t_ns, "session finished")
+        self._last = (status, phase, cycle)
+
+    def finish(self, execution, error):
+        reason = "error" if error else execution.stop_reason or "duration reached"
+        execution.log(execution.t_ns, "ERROR" if error else "INFO", f"session end ({reason})")
+
+
+class ProgressObserver(Observer):
+    """Advances a progress callback every ``every`` ticks."""
+
+    def __init__(self, advance, every: int = 500):
+        self.advance, self.every, self._k = advance, every, 0
+
+    def step_complete(self, t_ns, execution):
+        self._k += 1
+        if self._k == self.every:
+            self.advance(self.every)
+            self._k = 0

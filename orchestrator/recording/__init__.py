@@ -1,0 +1,20 @@
+"""Session recording: ROS 2 CDR messages in MCAP files that Rerun shows as plots, events and a 3D leg.
+
+Modules (one concept each):
+
+- :mod:`~orchestrator.recording.cdr`: CDR encoder/decoder and the ros2msg schema texts;
+- :mod:`~orchestrator.recording.urdf`: the robot + leg URDF and its TF transforms;
+- :mod:`~orchestrator.recording.writer`: a fast, vectorised MCAP writer;
+- :mod:`~orchestrator.recording.session`: :class:`SessionRecorder`, what the orchestrator calls;
+- :mod:`~orchestrator.recording.reader`: read a recording (also a truncated one);
+- :mod:`~orchestrator.recording.recovery`: rebuild a valid file from a truncated one.
+
+The format is documented in ``docs/recording.md``.
+"""
+
+from orchestrator.recording.reader import Recording, RecordingError, read_recording
+from orchestrator.recording.recovery import RecoveryReport, recover_file
+from orchestrator.recording.session import RECORD_COLUMNS, TOPICS, SessionRecorder
+
+__all__ = ["SessionRecorder", "RECORD_COLUMNS", "TOPICS", "Recording", "RecordingError",
+           "read_recording", "RecoveryReport", "recover_file"]

@@ -1,0 +1,142 @@
+"""Rebuild a valid MCAP file from a truncated one (a session killed mid-run).
+
+Every complete record of the source (see :func:`orchestrator.recording.reader.scan_mcap`) is
+kept: header, schemas and channels with their ids, metadata, attachments, and each complete chunk
+copied byte for byte (no recompression) with fresh message indexes. Messages stored outside chunks
+are packed into new chunks. The output gets a summary section and footer, so every MCAP reader and
+``rerun mcap convert`` (without ``--recover``) accept it. It is written to a temporary sibling and
+renamed, so a failure leaves nothing behind.
+"""
+
+from __future__ import annotations
+
+import struct
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.output import atomic_path
+from orchestrator.recording.reader import RecordingError, scan_mcap
+from orchestrator.recording.writer import McapWriter, Opcode
+
+__all__ = ["RecoveryReport", "recover_file", "default_output"]
+
+
+@dataclass
+class RecoveryReport:
+    """What :func:`recover_file` kept."""
+
+    source: Path
+    output: Path
+    source_complete: bool
+    messages: int
+    chunks: int
+    start_ns: int
+    end_ns: int
+    bytes_kept: int
+    bytes_dropped: int
+    message_counts: dict[str, int] = field(default_factory=dict)
+    problems: list[str] = field(default_factory=list)
+
+    @property
+    def duration_s(self) -> float:
+        return (self.end_ns - self.start_ns) * 1e-9
+
+
+def default_output(src: str | Path) -> Path:
+    """``<stem>.recovered.mcap`` beside ``src``."""
+    src = Path(src)
+    return src.with_name(f"{src.stem}.recovered.mcap")
+
+
+def recover_file(src: str | Path, dst: str | Path | None = None) -> RecoveryReport:
+    """Write every complete record of ``src`` to a valid MCAP file ``dst``.
+
+    Parameters
+    ----------
+    src : str or Path
+        The (possibly truncated) recording.
+    dst : str or Path, optional
+        Output file; default :func:`default_output`. Must differ from ``src``.
+
+    Raises
+    ------
+    RecordingError
+        ``src`` is missing or not MCAP, or holds not even one complete channel record.
+    """
+    src = Path(src)
+    dst = Path(dst) if dst is not None else default_output(src)
+    scan = scan_mcap(src)
+    if dst.resolve() == src.resolve():
+        raise RecordingError(src, "the output would overwrite the input", "pass another --out")
+    if not scan.channels:
+        raise RecordingError(src, "holds no complete channel record: nothing to recover")
+    counts: dict[int, int] = {}
+    t_lo, t_hi, chunks = None, None, 0
+    with atomic_path(dst) as tmp:
+        w = McapWriter(tmp, compression="lz4", profile=scan.profile,
+                       library=(scan.library + " (recovered by kafsim)").strip())
+        for sid, (name, enc, data) in sorted(scan.schemas.items()):
+            w.add_schema(name, enc, data, schema_id=sid)
+        for cid, (topic, sid, enc, meta) in sorted(scan.channels.items()):
+            w.add_channel(topic, sid if sid in scan.schemas else 0, enc, meta, channel_id=cid)
+        for name, meta in scan.metadata:
+            w.add_metadata(name, meta)
+        for name, media, data, log_t, create_t in scan.attachments:
+            w.add_attachment(name, media, data, log_time=log_t, create_time=create_t)
+        for ch in scan.chunks:
+            index = {cid: v for cid, v in ch.index.items() if cid in scan.channels}
+            if not index:
+                continue
+            if ch.message_bytes == len(ch.records) and len(index) == len(ch.index):
+                w.copy_chunk(ch.compressed, ch.compression, ch.uncompressed_size, ch.crc, index)
+            else:                     # schemas/channels inside, or unknown channels: keep the messages only
+                _write_messages(w, ch.records, index)
+            chunks += 1
+            for cid, (t, _) in index.items():
+                counts[cid] = counts.get(cid, 0) + len(t)
+                lo, hi = int(t.min()), int(t.max())
+                t_lo = lo if t_lo is None else min(t_lo, lo)
+                t_hi = hi if t_hi is None else max(t_hi, hi)
+        loose = [m for m in scan.loose_messages if m[0] in scan.channels]
+        for i in range(0, len(loose), 10_000):
+            part = loose[i:i + 10_000]
+            recs, index, pos = [], {}, 0
+            for cid, seq, log_t, pub_t, data in part:
+                rec = struct.pack("<BQHIQQ", Opcode.MESSAGE, 22 + len(data), cid, seq, log_t, pub_t) + data
+                index.setdefault(cid, ([], []))
+                index[cid][0].append(log_t)
+                index[cid][1].append(pos)
+                recs.append(rec)
+                pos += len(rec)
+                counts[cid] = counts.get(cid, 0) + 1
+                t_lo = log_t if t_lo is None else min(t_lo, log_t)
+                t_hi = log_t if t_hi is None else max(t_hi, log_t)
+            w.write_records_chunk(b"".join(recs), {c: (np.array(t, np.uint64), np.array(o, np.uint64))
+                                                   for c, (t, o) in index.items()})
+            chunks += 1
+        w.close()
+    return RecoveryReport(
+        source=src, output=dst, source_complete=scan.complete, messages=sum(counts.values()),
+        chunks=chunks, start_ns=t_lo or 0, end_ns=t_hi or 0, bytes_kept=scan.data_end,
+        bytes_dropped=scan.size - scan.data_end if not scan.complete else 0,
+        message_counts={scan.channels[c][0]: n for c, n in sorted(counts.items())},
+        problems=list(scan.problems))
+
+
+def _write_messages(w: McapWriter, records: bytes, index: dict) -> None:
+    """Write only the Message records of ``records`` that ``index`` lists, as a new chunk."""
+    buf = memoryview(records)
+    entries = sorted((o, cid, t) for cid, (times, offs) in index.items()
+                     for t, o in zip(times.tolist(), offs.tolist()))     # original order
+    pieces, new_index, pos = [], {}, 0
+    for o, cid, t in entries:
+        (length,) = struct.unpack_from("<Q", buf, o + 1)
+        pieces.append(buf[o:o + 9 + length])
+        nt, no = new_index.setdefault(cid, ([], []))
+        nt.append(t)
+        no.append(pos)
+        pos += 9 + length
+    w.write_records_chunk(b"".join(pieces), {c: (np.array(t, np.uint64), np.array(o, np.uint64))
+                                            for c, (t, o) in new_index.items()})

@@ -1,0 +1,363 @@
+"""Record one co-simulation session to an MCAP file that Rerun shows as plots, events and a 3D leg.
+
+The orchestrator calls :meth:`SessionRecorder.record` once per controller tick with one row of
+:data:`RECORD_COLUMNS` (SI units: rad, rad/s, N m, V, A; counts and codes as whole numbers) and
+:meth:`SessionRecorder.log` for events. ``record`` only copies the row into a preallocated block;
+when the block spans the flush interval (100 ms of simulated time by default) it is encoded with
+numpy (:class:`orchestrator.recording.writer.RecordGroup`), written as one MCAP chunk and flushed
+to the OS, so a killed process loses at most the last flush interval.
+
+Topics (ROS 2 CDR messages, ``ros2msg`` schemas) are listed in :data:`TOPICS` and in
+``docs/recording.md``. Every time is simulation time in ns from 0: log time = publish time =
+header stamp.
+
+Example
+-------
+>>> import numpy as np, tempfile, os
+>>> path = os.path.join(tempfile.mkdtemp(), "demo.mcap")
+>>> with SessionRecorder(path, scenario_name="demo", tick_ns=1_000_000, z_B=-0.418,
+...                      metadata={"subject": "2"}) as rec:
+...     for k in range(300):
+...         rec.record(k * 1_000_000, np.zeros(len(RECORD_COLUMNS)))
+...     rec.log(299_000_000, "INFO", "done")
+>>> os.path.getsize(path) > 1000
+True
+"""
+
+from __future__ import annotations
+
+import datetime as _dt
+import socket
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.recording import cdr
+from orchestrator.recording.urdf import JOINTS, WORLD_FRAME, joint_origins, joint_quaternions, robot_urdf
+from orchestrator.recording.writer import McapWriter, RecordGroup, message_record
+
+__all__ = ["SessionRecorder", "RECORD_COLUMNS", "TOPICS", "JOINT_NAMES", "MOTOR_NAMES",
+           "TF_PERIOD_NS", "LOG_NAME", "METADATA_NAME"]
+
+#: joint names of the JointState messages, in q order
+JOINT_NAMES = ["theta", "phi", "alpha", "psi"]
+#: the three motor-driven joints
+MOTOR_NAMES = ["theta", "phi", "alpha"]
+
+#: the columns of a row passed to :meth:`SessionRecorder.record` (the orchestrator's contract)
+RECORD_COLUMNS = (
+    [f"ref_{j}" for j in JOINT_NAMES]                      # rad, controller reference
+    + JOINT_NAMES                                          # rad, plant
+    + [f"{j}_dot" for j in JOINT_NAMES]                    # rad/s
+    + ["torque_theta", "torque_phi", "torque_alpha", "T_psi"]  # N m, joint torques
+    + [f"duty_{j}" for j in MOTOR_NAMES]                   # 1
+    + [f"voltage_{j}" for j in MOTOR_NAMES]                # V
+    + [f"current_{j}" for j in MOTOR_NAMES]                # A
+    + [f"torque_est_{j}" for j in MOTOR_NAMES]             # N m
+    + [f"encoder_count_{j}" for j in JOINT_NAMES]          # counts
+    + [f"adc_code_{j}" for j in MOTOR_NAMES]               # ADC codes
+    + ["status", "phase", "cycle"]
+)
+_COL = {name: i for i, name in enumerate(RECORD_COLUMNS)}
+
+#: /tf is published every 20 ms of simulated time (50 Hz)
+TF_PERIOD_NS = 20_000_000
+#: logger name of the /rosout messages
+LOG_NAME = "kafsim"
+#: name of the MCAP Metadata record
+METADATA_NAME = "kafsim"
+
+_JS, _FA = "sensor_msgs/msg/JointState", "std_msgs/msg/Float64MultiArray"
+
+
+def _cols(first: str, k: int) -> slice:
+    i = _COL[first]
+    return slice(i, i + k)
+
+
+#: (topic, message type, {field: columns}, dimension label) of the per-tick topics, then the others
+TOPICS = [
+    ("/joint_states/reference", _JS, {"position": _cols("ref_theta", 4)}, None),
+    ("/joint_states/measured", _JS, {"position": _cols("theta", 4), "velocity": _cols("theta_dot", 4),
+                                     "effort": _cols("torque_theta", 4)}, None),
+    ("/motors/duty", _FA, {"data": _cols("duty_theta", 3)}, "theta,phi,alpha"),
+    ("/motors/voltage", _FA, {"data": _cols("voltage_theta", 3)}, "theta,phi,alpha"),
+    ("/motors/current", _FA, {"data": _cols("current_theta", 3)}, "theta,phi,alpha"),
+    ("/motors/torque", _FA, {"data": _cols("torque_theta", 3)}, "theta,phi,alpha"),
+    ("/motors/torque_estimated", _FA, {"data": _cols("torque_est_theta", 3)}, "theta,phi,alpha"),
+    ("/sensors/encoder_counts", _FA, {"data": _cols("encoder_count_theta", 4)}, "theta,phi,alpha,psi"),
+    ("/sensors/adc_codes", _FA, {"data": _cols("adc_code_theta", 3)}, "theta,phi,alpha"),
+    ("/controller/status", _FA, {"data": _cols("status", 3)}, "status,phase,cycle"),
+    ("/tf", "tf2_msgs/msg/TFMessage", None, None),
+    ("/tf_static", "tf2_msgs/msg/TFMessage", None, None),
+    ("/robot_description", "std_msgs/msg/String", None, None),
+    ("/rosout", "rcl_interfaces/msg/Log", None, None),
+]
+_TICK_TOPICS = TOPICS[:10]
+
+
+def _iso_utc_now() -> str:
+    return _dt.datetime.now(_dt.timezone.utc).isoformat(timespec="milliseconds").replace("+00:00", "Z")
+
+
+class SessionRecorder:
+    """Write one session's MCAP recording, block by block.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.mcap`` file to create (parent folders are made).
+    scenario_name : str
+        Name of the scenario (stored in the metadata).
+    tick_ns : int
+        Controller tick, ns (> 0): rows are expected this far apart.
+    z_B : float
+        Ankle z below the knee, m (negative), for the URDF and the TF transforms.
+    metadata : dict[str, str]
+        Stored in the MCAP Metadata record ``kafsim``, together with ``wall_clock_start``
+        (ISO 8601 UTC), ``host``, ``scenario_name``, ``tick_ns``, ``z_B_m`` and
+        ``record_columns`` (the caller's keys win).
+    scenario_text : str, optional
+        The scenario file's text, stored as an Attachment (media type ``application/toml``).
+    scenario_filename : str, optional
+        The attachment's name (default ``<scenario_name>.toml``).
+    flush_interval_ns : int
+        Longest span of simulated time, ns, held in memory before a chunk is written and flushed.
+    compression : {"lz4", ""}
+        Chunk compression.
+
+    Notes
+    -----
+    Use it as a context manager: an exception inside the ``with`` block is logged as an ERROR
+    event (with the exception text) and the file is still closed properly.
+    """
+
+    def __init__(self, path: str | Path, *, scenario_name: str, tick_ns: int, z_B: float,
+                 metadata: dict[str, str], scenario_text: str | None = None,
+                 scenario_filename: str | None = None, flush_interval_ns: int = 100_000_000,
+                 compression: str = "lz4"):
+        if int(tick_ns) != tick_ns or tick_ns <= 0:
+            raise ValueError(f"tick_ns = {tick_ns!r}: a whole number of ns > 0")
+        if int(flush_interval_ns) != flush_interval_ns or flush_interval_ns < tick_ns:
+            raise ValueError(f"flush_interval_ns = {flush_interval_ns!r}: a whole number of ns >= tick_ns")
+        self.path = Path(path)
+        self.tick_ns, self.z_B = int(tick_ns), float(z_B)
+        self.flush_interval_ns = int(flush_interval_ns)
+        urdf = robot_urdf(self.z_B)                    # also checks z_B
+        self.path.parent.mkdir(parents=True, exist_ok=True)
+        self._w = w = McapWriter(self.path, compression=compression, profile="ros2",
+                                 library="kafsim recorder")
+        self.wall_clock_start = _iso_utc_now()
+        meta = {"scenario_name": scenario_name, "tick_ns": str(self.tick_ns), "z_B_m": repr(self.z_B),
+                "wall_clock_start": self.wall_clock_start, "host": socket.gethostname(),
+                "record_columns": ",".join(RECORD_COLUMNS)}
+        meta.update({str(k): str(v) for k, v in (metadata or {}).items()})
+        schema_ids = {name: w.add_schema(name, "ros2msg", text.encode()) for name, text in cdr.SCHEMAS.items()}
+        self._ch = {topic: w.add_channel(topic, schema_ids[typ], "cdr") for topic, typ, _, _ in TOPICS}
+        w.add_metadata(METADATA_NAME, meta)
+        if scenario_text is not None:
+            w.add_attachment(scenario_filename or f"{scenario_name}.toml", "application/toml",
+                             scenario_text.encode("utf-8"), log_time=0,
+                             create_time=int(_dt.datetime.now(_dt.timezone.utc).timestamp() * 1e9))
+        w.flush()
+
+        # block buffer: rows copied in by record()
+        self._cap = max(1, self.flush_interval_ns // self.tick_ns)
+        self._rows = np.zeros((self._cap, len(RECORD_COLUMNS)))
+        self._t = np.zeros(self._cap, dtype=np.int64)
+        self._n = 0
+        self._t0 = 0
+        self._t_last = -1
+        self._rows_total = 0
+
+        # per-tick messages: one RecordGroup row = the 10 tick topics' records
+        templates, self._stamp_views, self._value_views = [], [], []
+        layouts = []
+        for topic, typ, fields, label in _TICK_TOPICS:
+            offs: dict = {}
+            if typ == _JS:
+                n_fields = {f: np.zeros(4) for f in fields}
+                payload = cdr.encode_joint_state(0, JOINT_NAMES, offsets=offs, **n_fields)
+            else:
+                k = fields["data"].stop - fields["data"].start
+                payload = cdr.encode_float64_multiarray(np.zeros(k), [label], offsets=offs)
+            templates.append((self._ch[topic], payload))
+            layouts.append((typ, fields, offs))
+        self._tick = RecordGroup(templates, self._cap)
+        for i, (typ, fields, offs) in enumerate(layouts):
+            if "stamp" in offs:
+                self._stamp_views.append((self._tick.field(i, offs["stamp"], "<i4", 1)[:, 0],
+                                          self._tick.field(i, offs["stamp"] + 4, "<u4", 1)[:, 0]))
+            for fname, cols in fields.items():
+                k = cols.stop - cols.start
+                self._value_views.append((self._tick.field(i, offs[fname], "<f8", k), cols))
+
+        # /tf: one RecordGroup row = one TFMessage of the 4 joint transforms
+        offs = {}
+        origins = joint_origins(self.z_B)
+        tf_payload = cdr.encode_tf_message(
+            [(0, parent, child, origins[i], (0.0, 0.0, 0.0, 1.0)) for i, (_, parent, child, _) in enumerate(JOINTS)],
+            offsets=offs)
+        tf_cap = min(self._cap, self.flush_interval_ns // TF_PERIOD_NS + 2)
+        self._tfg = RecordGroup([(self._ch["/tf"], tf_payload)], tf_cap)
+        self._tf_stamps = [(self._tfg.field(0, offs[f"stamp[{i}]"], "<i4", 1)[:, 0],
+                            self._tfg.field(0, offs[f"stamp[{i}]"] + 4, "<u4", 1)[:, 0]) for i in range(4)]
+        self._tf_rot = [self._tfg.field(0, offs[f"rotation[{i}]"], "<f8", 4) for i in range(4)]
+        self._tf_last_slot = -1
+        self._tf_t = np.zeros(tf_cap, dtype=np.int64)
+
+        # once at t = 0, at the start of the first chunk
+        static = cdr.encode_tf_message([(0, WORLD_FRAME, "base", (0.0, 0.0, 0.0), (0.0, 0.0, 0.0, 1.0))])
+        self._pending: list[tuple[int, int, bytes]] = [
+            (0, self._ch["/robot_description"], message_record(self._ch["/robot_description"], 0, 0, 0,
+                                                               cdr.encode_string(urdf))),
+            (0, self._ch["/tf_static"], message_record(self._ch["/tf_static"], 0, 0, 0, static)),
+        ]
+        self._log_seq = 0
+        self._closed = False
+
+    # ------------------------------------------------------------------ API
+    @property
+    def rows_recorded(self) -> int:
+        """Rows passed to :meth:`record` so far."""
+        return self._rows_total + self._n
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes handed to the file so far."""
+        return self._w.bytes_written
+
+    @property
+    def message_count(self) -> int:
+        """Messages written to the file so far (held rows not included)."""
+        return sum(self._w.message_counts.values())
+
+    def record(self, t_ns: int, row: np.ndarray) -> None:
+        """Store one controller tick.
+
+        Parameters
+        ----------
+        t_ns : int
+            Simulation time, ns from 0; not decreasing from call to call.
+        row : (len(RECORD_COLUMNS),) array
+            Values in the order of :data:`RECORD_COLUMNS`.
+        """
+        if t_ns < self._t_last or self._closed:
+            raise ValueError(f"{self.path} is closed" if self._closed else
+                             f"t_ns = {t_ns} goes back in time (last {self._t_last})")
+        n = self._n
+        if n and t_ns - self._t0 >= self.flush_interval_ns:
+            self._write_block()
+            n = 0
+        self._rows[n] = row
+        self._t[n] = t_ns
+        if n == 0:
+            self._t0 = t_ns
+        self._t_last = t_ns
+        self._n = n = n + 1
+        if n == self._cap:
+            self._write_block()
+
+    def log(self, t_ns: int, level: str, text: str) -> None:
+        """Publish an event on ``/rosout`` (``level`` DEBUG, INFO, WARN, ERROR or FATAL)."""
+        if level not in cdr.LOG_LEVELS:
+            raise ValueError(f"level = {level!r}: one of {', '.join(cdr.LOG_LEVELS)}")
+        if self._closed:
+            raise ValueError(f"{self.path} is closed")
+        cid = self._ch["/rosout"]
+        t_ns = int(t_ns)
+        payload = cdr.encode_log(t_ns, cdr.LOG_LEVELS[level], LOG_NAME, str(text))
+        self._pending.append((t_ns, cid, message_record(cid, self._log_seq, t_ns, t_ns, payload)))
+        self._log_seq += 1
+
+    def flush(self) -> None:
+        """Write the rows and events held so far as a chunk and hand it to the OS."""
+        self._write_block(final=True)
+
+    def close(self) -> Path:
+        """Write what is held, the summary section and the footer; return the path."""
+        if self._closed:
+            return self.path
+        self._write_block(final=True)
+        self._closed = True
+        return self._w.close()
+
+    def __enter__(self) -> "SessionRecorder":
+        return self
+
+    def __exit__(self, exc_type, exc, tb) -> bool:
+        if exc is not None and not self._closed:
+            try:
+                self.log(max(self._t_last, 0), "ERROR", f"{exc_type.__name__}: {exc}")
+            finally:
+                self.close()
+        else:
+            self.close()
+        return False
+
+    # ------------------------------------------------------------------ encoding
+    def _write_block(self, final: bool = False) -> None:
+        n = self._n
+        t = self._t[:n]
+        parts = []
+        if n:
+            rows = self._rows[:n]
+            g = self._tick
+            g.set_times(n, t)
+            sec = t // 1_000_000_000
+            nsec = t - sec * 1_000_000_000
+            for sv, nv in self._stamp_views:
+                sv[:n] = sec
+                nv[:n] = nsec
+            for view, cols in self._value_views:
+                view[:n] = rows[:, cols]
+            # /tf rows: the first row of every 20 ms slot
+            slots = t // TF_PERIOD_NS
+            prev = np.empty(n, dtype=np.int64)
+            prev[0] = self._tf_last_slot
+            prev[1:] = slots[:-1]
+            tf_rows = np.flatnonzero(slots != prev)
+            m = len(tf_rows)
+            if m:
+                self._tf_last_slot = int(slots[-1])
+                tt = self._tf_t[:m]
+                tt[:] = t[tf_rows]
+                self._tfg.set_times(m, tt)
+                s2, n2 = tt // 1_000_000_000, tt % 1_000_000_000
+                for sv, nv in self._tf_stamps:
+                    sv[:m] = s2
+                    nv[:m] = n2
+                quat = joint_quaternions(rows[tf_rows][:, _COL["theta"]:_COL["theta"] + 4])
+                for i, view in enumerate(self._tf_rot):
+                    view[:m] = quat[:, i, :]
+            # where each extra record goes: after row r (position r + 1), or at 0
+            extras = [(int(r) + 1, 0, j) for j, r in enumerate(tf_rows)]
+            t_end = int(t[-1])
+        else:
+            extras, t_end, m = [], None, 0
+        keep = []
+        for k, (tl, cid, rec) in enumerate(self._pending):
+            if final or (t_end is not None and tl <= t_end):
+                pos = int(np.searchsorted(t, tl, side="left")) if n else 0
+                extras.append((pos, 1 + k, (cid, tl, rec)))
+            else:
+                keep.append((tl, cid, rec))
+        self._pending = keep
+        if not n and not extras:
+            return
+        extras.sort(key=lambda e: (e[0], e[1]))
+        r = 0
+        for pos, kind, what in extras:
+            if pos > r:
+                parts.append(("rows", self._tick, t, r, pos))
+                r = pos
+            if kind == 0:
+                parts.append(("rows", self._tfg, self._tf_t, what, what + 1))
+            else:
+                parts.append(("record",) + what)
+        if r < n:
+            parts.append(("rows", self._tick, t, r, n))
+        self._w.write_chunk(parts)
+        self._w.flush()
+        self._rows_total += n
+        self._n = 0

@@ -1,0 +1,400 @@
+"""A fast MCAP writer for many fixed-size messages (vectorised with numpy).
+
+The file follows the MCAP specification (https://mcap.dev/spec):
+
+    magic | Header | Schema* | Channel* | Metadata* | Attachment*
+          | (Chunk | MessageIndex*)* | DataEnd
+          | summary: Schema* Channel* Statistics ChunkIndex* AttachmentIndex* MetadataIndex*
+                     SummaryOffset*
+          | Footer | magic
+
+Schemas, channels, metadata and attachments are written at the top of the data section, before
+any chunk, so a file cut short anywhere after them still names every channel. Each chunk is
+written whole (chunk record, then one message index per channel) and handed to the OS with
+``flush()``: after a crash every chunk but the one being written is complete.
+
+Speed comes from :class:`RecordGroup`: a preallocated ``(rows, bytes)`` uint8 array holding, per
+row, one complete Message record for each of several channels whose payloads have a fixed layout.
+Constant bytes (record headers, names, sequence counts) are written once; per block only the
+variable fields (sequence, times, stamps, float64 values) are assigned, column by column, through
+numpy views. :meth:`McapWriter.write_chunk` joins row ranges of groups and single records into
+one chunk in log-time order, builds the message indexes from the known offsets, compresses
+(``"lz4"`` frame or ``""`` none) and writes.
+"""
+
+from __future__ import annotations
+
+import os
+import struct
+import zlib
+from pathlib import Path
+from typing import Iterable, Sequence
+
+import numpy as np
+
+__all__ = ["MAGIC", "Opcode", "RecordGroup", "McapWriter", "message_record", "encode_record",
+           "string_field", "map_field", "COMPRESSIONS"]
+
+#: the 8 bytes at the start and the end of every MCAP file
+MAGIC = b"\x89MCAP0\r\n"
+
+#: chunk compressions this writer offers ("" = none)
+COMPRESSIONS = ("lz4", "")
+
+
+class Opcode:
+    """MCAP record opcodes."""
+
+    HEADER = 0x01
+    FOOTER = 0x02
+    SCHEMA = 0x03
+    CHANNEL = 0x04
+    MESSAGE = 0x05
+    CHUNK = 0x06
+    MESSAGE_INDEX = 0x07
+    CHUNK_INDEX = 0x08
+    ATTACHMENT = 0x09
+    ATTACHMENT_INDEX = 0x0A
+    STATISTICS = 0x0B
+    METADATA = 0x0C
+    METADATA_INDEX = 0x0D
+    SUMMARY_OFFSET = 0x0E
+    DATA_END = 0x0F
+
+
+_MSG_HEADER = struct.Struct("<BQHIQQ")   # opcode, length, channel, sequence, log_time, publish_time
+MESSAGE_OVERHEAD = _MSG_HEADER.size      # 31 bytes before the payload
+
+
+def string_field(s: str) -> bytes:
+    """An MCAP string: uint32 byte length + UTF-8."""
+    b = s.encode("utf-8")
+    return struct.pack("<I", len(b)) + b
+
+
+def map_field(d: dict[str, str]) -> bytes:
+    """An MCAP ``Map<string, string>``: uint32 byte length + key/value strings."""
+    body = b"".join(string_field(str(k)) + string_field(str(v)) for k, v in d.items())
+    return struct.pack("<I", len(body)) + body
+
+
+def encode_record(opcode: int, content: bytes) -> bytes:
+    """opcode (uint8) + content length (uint64) + content."""
+    return struct.pack("<BQ", opcode, len(content)) + content
+
+
+def message_record(channel_id: int, sequence: int, log_time: int, publish_time: int,
+                   payload: bytes) -> bytes:
+    """A complete MCAP Message record."""
+    return _MSG_HEADER.pack(Opcode.MESSAGE, 22 + len(payload), channel_id, sequence & 0xFFFFFFFF,
+                            log_time, publish_time) + payload
+
+
+_TIMES = np.dtype([("seq", "<u4"), ("log", "<u8"), ("pub", "<u8")])   # packed, 20 bytes
+
+
+class RecordGroup:
+    """Preallocated rows of Message records: one record per channel per row, fixed layout.
+
+    Parameters
+    ----------
+    channels : sequence of (channel_id, payload template bytes)
+        The channels of the group, in the order their records appear in a row.
+    capacity : int
+        Rows preallocated.
+
+    Notes
+    -----
+    Row ``r`` of :attr:`array` is the concatenation of the records of all channels for one
+    time step. :meth:`field` returns a writable numpy view of one payload field over all rows.
+    """
+
+    def __init__(self, channels: Sequence[tuple[int, bytes]], capacity: int):
+        self.channel_ids = [int(c) for c, _ in channels]
+        template, self.record_offsets = bytearray(), []
+        for cid, payload in channels:
+            self.record_offsets.append(len(template))
+            template += message_record(cid, 0, 0, 0, payload)
+        self.row_bytes = len(template)
+        self.capacity = int(capacity)
+        self.array = np.empty((self.capacity, self.row_bytes), dtype=np.uint8)
+        self.array[:] = np.frombuffer(bytes(template), dtype=np.uint8)
+        self.sequence = 0           # sequence number of the next row
+        self._times = np.empty(self.capacity, dtype=_TIMES)
+        self._times_u8 = self._times.view(np.uint8).reshape(self.capacity, _TIMES.itemsize)
+
+    def field(self, channel_index: int, payload_offset: int, dtype: str, count: int) -> np.ndarray:
+        """Writable view ``(capacity, count)`` of ``count`` values at a payload byte offset."""
+        o = self.record_offsets[channel_index] + MESSAGE_OVERHEAD + payload_offset
+        width = np.dtype(dtype).itemsize * count
+        return self.array[:, o:o + width].view(dtype)
+
+    def set_times(self, n: int, t_ns: np.ndarray) -> None:
+        """Set sequence, log time and publish time (= ``t_ns``) of rows ``0..n-1``, all channels."""
+        tm = self._times[:n]
+        tm["seq"] = (self.sequence + np.arange(n)) & 0xFFFFFFFF
+        tm["log"] = t_ns
+        tm["pub"] = t_ns
+        src = self._times_u8[:n]
+        for o in self.record_offsets:
+            self.array[:n, o + 11:o + 31] = src
+        self.sequence += n
+
+
+class _IndexPieces:
+    """Collect (log time, offset) pairs per channel while a chunk is assembled."""
+
+    def __init__(self):
+        self.times: dict[int, list] = {}
+        self.offsets: dict[int, list] = {}
+
+    def add(self, cid: int, times, offsets) -> None:
+        self.times.setdefault(cid, []).append(times)
+        self.offsets.setdefault(cid, []).append(offsets)
+
+    def merged(self) -> dict[int, tuple[np.ndarray, np.ndarray]]:
+        return {cid: (np.concatenate(t) if len(t) > 1 else t[0],
+                      np.concatenate(self.offsets[cid]) if len(t) > 1 else self.offsets[cid][0])
+                for cid, t in self.times.items()}
+
+
+class McapWriter:
+    """Write an MCAP file: chunked, indexed, with statistics and a summary section.
+
+    Parameters
+    ----------
+    path : str or Path
+        File to create (truncated if it exists).
+    compression : {"lz4", ""}
+        Chunk compression (LZ4 frame, or none).
+    profile : str
+        Header profile (``"ros2"`` for CDR messages with ros2msg schemas).
+    library : str
+        Header library string.
+    chunk_crc : bool
+        Store the CRC-32 of each chunk's uncompressed records (readers check it).
+    """
+
+    def __init__(self, path: str | Path, *, compression: str = "lz4", profile: str = "ros2",
+                 library: str = "kafsim", chunk_crc: bool = True):
+        if compression not in COMPRESSIONS:
+            raise ValueError(f"compression = {compression!r}: one of {COMPRESSIONS}")
+        if compression == "lz4":
+            import lz4.frame
+            self._compress = lz4.frame.compress
+        self.path = Path(path)
+        self.compression = compression
+        self.chunk_crc = chunk_crc
+        self._f = open(self.path, "wb")
+        self._pos = 0
+        self._schemas: dict[int, bytes] = {}      # id -> record bytes (for the summary)
+        self._channels: dict[int, bytes] = {}
+        self._chunk_indexes: list[bytes] = []
+        self._attachment_indexes: list[bytes] = []
+        self._metadata_indexes: list[bytes] = []
+        self.message_counts: dict[int, int] = {}
+        self.message_start_time: int | None = None
+        self.message_end_time = 0
+        self.chunk_count = 0
+        self.bytes_uncompressed = 0
+        self.closed = False
+        self._write(MAGIC)
+        self._write(encode_record(Opcode.HEADER, string_field(profile) + string_field(library)))
+
+    # ------------------------------------------------------------------ low level
+    def _write(self, data) -> None:
+        self._f.write(data)
+        self._pos += len(data) if not isinstance(data, memoryview) else data.nbytes
+
+    @property
+    def bytes_written(self) -> int:
+        """Bytes written so far."""
+        return self._pos
+
+    def flush(self) -> None:
+        """Hand everything written to the OS (survives the process being killed)."""
+        self._f.flush()
+
+    # ------------------------------------------------------------------ top-level records
+    def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
+        """Write a Schema record; returns its id (``schema_id``, or the next free one from 1)."""
+        sid = int(schema_id) if schema_id is not None else max(self._schemas, default=0) + 1
+        if sid in self._schemas or not 0 < sid < 65536:
+            raise ValueError(f"schema id {sid} is taken or out of range")
+        rec = encode_record(Opcode.SCHEMA, struct.pack("<H", sid) + string_field(name)
+                            + string_field(encoding) + struct.pack("<I", len(data)) + data)
+        self._schemas[sid] = rec
+        self._write(rec)
+        return sid
+
+    def add_channel(self, topic: str, schema_id: int, message_encoding: str = "cdr",
+                    metadata: dict[str, str] | None = None, channel_id: int | None = None) -> int:
+        """Write a Channel record; returns its id (``channel_id``, or the next free one from 1)."""
+        if schema_id and schema_id not in self._schemas:
+            raise ValueError(f"schema {schema_id} was not added")
+        cid = int(channel_id) if channel_id is not None else max(self._channels, default=0) + 1
+        if cid in self._channels or not 0 <= cid < 65536:
+            raise ValueError(f"channel id {cid} is taken or out of range")
+        rec = encode_record(Opcode.CHANNEL, struct.pack("<HH", cid, schema_id) + string_field(topic)
+                            + string_field(message_encoding) + map_field(metadata or {}))
+        self._channels[cid] = rec
+        self.message_counts[cid] = 0
+        self._write(rec)
+        return cid
+
+    def add_metadata(self, name: str, data: dict[str, str]) -> None:
+        """Write a Metadata record (indexed in the summary)."""
+        rec = encode_record(Opcode.METADATA, string_field(name) + map_field(data))
+        self._metadata_indexes.append(encode_record(
+            Opcode.METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + string_field(name)))
+        self._write(rec)
+
+    def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0,
+                       create_time: int = 0) -> None:
+        """Write an Attachment record (with its CRC; indexed in the summary)."""
+        body = (struct.pack("<QQ", log_time, create_time) + string_field(name)
+                + string_field(media_type) + struct.pack("<Q", len(data)) + data)
+        rec = encode_record(Opcode.ATTACHMENT, body + struct.pack("<I", zlib.crc32(body)))
+        self._attachment_indexes.append(encode_record(
+            Opcode.ATTACHMENT_INDEX,
+            struct.pack("<QQQQQ", self._pos, len(rec), log_time, create_time, len(data))
+            + string_field(name) + string_field(media_type)))
+        self._write(rec)
+
+    # ------------------------------------------------------------------ chunks
+    def write_chunk(self, parts: Iterable[tuple]) -> None:
+        """Write one chunk made of ``parts``, in the order given (keep it log-time order).
+
+        Parameters
+        ----------
+        parts : iterable
+            Each either ``("rows", group, t_ns, r0, r1)``: rows ``r0..r1-1`` of a
+            :class:`RecordGroup` whose log times are ``t_ns[r0:r1]`` (int64 array), or
+            ``("record", channel_id, log_time, record_bytes)``: one complete Message record.
+        """
+        pieces, index, pos = [], _IndexPieces(), 0
+        for part in parts:
+            if part[0] == "rows":
+                _, group, t_ns, r0, r1 = part
+                if r1 <= r0:
+                    continue
+                nrow = r1 - r0
+                pieces.append(group.array[r0:r1].reshape(-1))
+                times = np.asarray(t_ns[r0:r1], dtype=np.uint64)
+                base = pos + np.arange(nrow, dtype=np.uint64) * np.uint64(group.row_bytes)
+                for cid, o in zip(group.channel_ids, group.record_offsets):
+                    index.add(cid, times, base + np.uint64(o))
+                pos += nrow * group.row_bytes
+            else:
+                _, cid, log_time, rec = part
+                pieces.append(rec)
+                index.add(cid, np.array([log_time], dtype=np.uint64), np.array([pos], dtype=np.uint64))
+                pos += len(rec)
+        if not pieces:
+            return
+        self.write_records_chunk(b"".join(pieces), index.merged())
+
+    def write_records_chunk(self, records: bytes, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Compress and write a chunk of complete records with its message indexes.
+
+        Parameters
+        ----------
+        records : bytes
+            The chunk's uncompressed records (Message records, possibly Schema/Channel ones).
+        index : dict
+            ``channel_id -> (log_times, offsets)`` (uint64 arrays; offsets into ``records``)
+            of every Message record in ``records``.
+        """
+        crc = zlib.crc32(records) if self.chunk_crc else 0
+        data = self._compress(records) if self.compression == "lz4" else records
+        self.copy_chunk(data, self.compression, len(records), crc, index)
+
+    def copy_chunk(self, data, compression: str, uncompressed_size: int, crc: int,
+                   index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+        """Write an already compressed chunk (e.g. one copied from another file) and its indexes."""
+        index = {cid: v for cid, v in index.items() if len(v[0])}
+        if not index:
+            return
+        t_min = min(int(t.min()) for t, _ in index.values())
+        t_max = max(int(t.max()) for t, _ in index.values())
+        comp = string_field(compression)
+        size = data.nbytes if isinstance(data, memoryview) else len(data)
+        head = struct.pack("<QQQI", t_min, t_max, uncompressed_size, crc) + comp + struct.pack("<Q", size)
+        chunk_start = self._pos
+        self._write(struct.pack("<BQ", Opcode.CHUNK, len(head) + size) + head)
+        self._write(data)
+        chunk_len = self._pos - chunk_start
+        idx_parts, idx_offsets, idx_pos = [], [], self._pos   # one index per channel, ascending id
+        for cid in sorted(index):
+            times, offsets = index[cid]
+            pairs = np.empty((len(times), 2), dtype="<u8")
+            pairs[:, 0] = times
+            pairs[:, 1] = offsets
+            body = pairs.tobytes()
+            idx_offsets.append(struct.pack("<HQ", cid, idx_pos))
+            rec = struct.pack("<BQHI", Opcode.MESSAGE_INDEX, 6 + len(body), cid, len(body)) + body
+            idx_parts.append(rec)
+            idx_pos += len(rec)
+            self.message_counts[cid] = self.message_counts.get(cid, 0) + len(times)
+        idx = b"".join(idx_parts)
+        self._write(idx)
+        offs = b"".join(idx_offsets)
+        self._chunk_indexes.append(encode_record(
+            Opcode.CHUNK_INDEX,
+            struct.pack("<QQQQ", t_min, t_max, chunk_start, chunk_len) + struct.pack("<I", len(offs))
+            + offs + struct.pack("<Q", len(idx)) + comp + struct.pack("<QQ", size, uncompressed_size)))
+        if self.message_start_time is None or t_min < self.message_start_time:
+            self.message_start_time = t_min
+        self.message_end_time = max(self.message_end_time, t_max)
+        self.chunk_count += 1
+        self.bytes_uncompressed += uncompressed_size
+
+    # ------------------------------------------------------------------ finish
+    def close(self) -> Path:
+        """Write DataEnd, the summary section, the footer and the closing magic; close the file."""
+        if self.closed:
+            return self.path
+        self._write(encode_record(Opcode.DATA_END, struct.pack("<I", 0)))
+        summary_start = self._pos
+        groups, parts, at = [], [], summary_start
+
+        def group(opcode: int, records: list[bytes]) -> None:
+            nonlocal at
+            if not records:
+                return
+            blob = b"".join(records)
+            groups.append((opcode, at, len(blob)))
+            parts.append(blob)
+            at += len(blob)
+
+        n_msgs = sum(self.message_counts.values())
+        counts = b"".join(struct.pack("<HQ", c, n) for c, n in self.message_counts.items())
+        stats = encode_record(Opcode.STATISTICS, struct.pack(
+            "<QHIIIIQQ", n_msgs, len(self._schemas), len(self._channels),
+            len(self._attachment_indexes), len(self._metadata_indexes), self.chunk_count,
+            self.message_start_time or 0, self.message_end_time)
+            + struct.pack("<I", len(counts)) + counts)
+        group(Opcode.SCHEMA, list(self._schemas.values()))
+        group(Opcode.CHANNEL, list(self._channels.values()))
+        group(Opcode.STATISTICS, [stats])
+        group(Opcode.CHUNK_INDEX, self._chunk_indexes)
+        group(Opcode.ATTACHMENT_INDEX, self._attachment_indexes)
+        group(Opcode.METADATA_INDEX, self._metadata_indexes)
+        summary_offset_start = at
+        offsets = [encode_record(Opcode.SUMMARY_OFFSET, struct.pack("<BQQ", op, start, length))
+                   for op, start, length in groups]
+        summary = b"".join(parts + offsets)
+        footer_head = struct.pack("<BQQQ", Opcode.FOOTER, 20, summary_start, summary_offset_start)
+        crc = zlib.crc32(footer_head, zlib.crc32(summary))
+        self._write(summary + footer_head + struct.pack("<I", crc) + MAGIC)
+        self._f.flush()
+        os.fsync(self._f.fileno())
+        self._f.close()
+        self.closed = True
+        return self.path
+
+    def abort(self) -> None:
+        """Close the file as it is (no summary): what a crash leaves, for recovery."""
+        if not self.closed:
+            self._f.close()
+            self.closed = True

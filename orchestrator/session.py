@@ -1,0 +1,218 @@
+"""A passive-assistance session: scenario -> system -> execution -> summary.
+
+One function, :func:`run_session`, serves the CLI, the tests and the benchmarks.
+"""
+
+from __future__ import annotations
+
+import math
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from orchestrator.algorithm import FixedStepAlgorithm
+from orchestrator.errors import InputError
+from orchestrator.execution import Execution
+from orchestrator.manipulators import FaultInjector
+from orchestrator.observers import MemoryLog, ProgressObserver, RowObserver, SessionMonitor
+from orchestrator.scenario import Scenario
+from orchestrator.system import SystemStructure
+from orchestrator.transforms import PwmToDuty, SensorSampling, controller_resolution
+
+__all__ = ["PAPER_RMS_BOUNDS_DEG", "SessionResult", "build_system", "controller_parameters", "plant_parameters_for",
+           "session_length_s", "run_session", "summarise"]
+
+#: Figure 11 / sec. 4.2: "RMS of the tracking error for theta is less than 1.5 deg, while it is less
+#: than 0.6 deg for the other coordinates"
+PAPER_RMS_BOUNDS_DEG = {"theta": 1.5, "phi": 0.6, "alpha": 0.6}
+J4 = ("theta", "phi", "alpha", "psi")
+J3 = ("theta", "phi", "alpha")
+
+
+def controller_parameters(sc: Scenario) -> dict:
+    """The controller's parameters: gain preset, scenario values, tick and board resolution."""
+    from hw_bridge.firmware.controller_params import PRESETS
+    p = dict(PRESETS[sc.gains])
+    p.update(sc.controller)
+    p["tick_s"] = sc.tick_us * 1e-6
+    p.update(controller_resolution(sc.quantisation))
+    return p
+
+
+def plant_parameters_for(sc: Scenario) -> dict:
+    p = dict(sc.plant)
+    if sc.subject is not None:
+        p["subject"] = sc.subject
+    else:
+        p["subject"] = 0
+    if sc.mass is not None or sc.height is not None:
+        p["subject"] = 0
+        from fmus.plant.model import subject_presets
+        m0, h0 = subject_presets()[sc.subject or 2]
+        p["mass"] = sc.mass if sc.mass is not None else m0
+        p["height"] = sc.height if sc.height is not None else h0
+    return p
+
+
+def session_length_s(ctrl: dict) -> float:
+    """Upper bound of the session's length from the controller's protocol (approach included)."""
+    from hw_bridge.firmware.controller_params import DEFAULTS
+    c = {**DEFAULTS, **ctrl}
+    if int(c["mode"]) == 1:
+        body = c["n_cycles"] * c["sine_period"]
+    else:
+        body = c["dwell_time"] + c["n_cycles"] * 2 * (c["ramp_time"] + c["dwell_time"])
+    approach = 2.0 * math.pi / max(c["approach_speed_min"], 1e-3)   # worst case, capped below
+    return body + min(approach, 30.0) + 1.0
+
+
+def build_system(sc: Scenario, fmu_dir: Path, controller: str = "fmu") -> tuple[SystemStructure, list[str]]:
+    """Plant + controller + the board's quantisation stage on the connections."""
+    from fmus.board_io.model import BoardIO
+    from orchestrator.fmu_slave import FmuSlave
+    system = SystemStructure()
+    system.add_slave(FmuSlave("plant", fmu_dir / "KafPlant.fmu"), plant_parameters_for(sc))
+    ctrl_params = controller_parameters(sc)
+    if controller == "fmu":
+        ctrl = FmuSlave("controller", fmu_dir / "KafController.fmu")
+    else:
+        ctrl = _serial_controller(controller)
+    system.add_slave(ctrl, ctrl_params)
+    board = BoardIO(sc.quantisation.board_params(), seed=sc.quantisation.seed)
+    system.connect([f"plant.encoder_shaft_{j}" for j in J4] + [f"plant.sensor_voltage_{j}" for j in J3],
+                   [f"controller.encoder_count_{j}" for j in J4] + [f"controller.adc_code_{j}" for j in J3],
+                   SensorSampling(board), name="sensors (encoder counters, ADC)")
+    system.connect([f"controller.pwm_{j}" for j in J3], [f"plant.duty_{j}" for j in J3], PwmToDuty(board),
+                   name="PWM -> L298 duty")
+    return system, ["controller", "plant"]
+
+
+def _serial_controller(spec: str):
+    """``serial:PORT[@BAUD]`` or ``emulator``: the controller board over a serial link (issue 6)."""
+    try:
+        from hw_bridge.serial_slave import SerialControllerSlave
+    except ImportError:
+        raise InputError("controller", spec, "fmu (the serial bridge is not available in this build)") from None
+    if spec == "emulator":
+        from hw_bridge.emulator import start_emulator
+        emu = start_emulator()
+        slave = SerialControllerSlave("controller", emu.port)
+        slave._emulator = emu   # kept alive with the slave; killed at terminate
+        return slave
+    if spec.startswith("serial:"):
+        rest = spec[len("serial:"):]
+        port, _, baud = rest.partition("@")
+        if not port:
+            raise InputError("controller", spec, "serial:PORT[@BAUD]")
+        try:
+            b = int(baud) if baud else 921600
+        except ValueError:
+            raise InputError("controller", spec, "serial:PORT[@BAUD] with an integer baud rate") from None
+        return SerialControllerSlave("controller", port, b)
+    raise InputError("controller", spec, "fmu, emulator or serial:PORT[@BAUD]")
+
+
+@dataclass
+class SessionResult:
+    scenario: Scenario
+    log: MemoryLog
+    events: list
+    steps: int
+    tick_ns: int
+    wall_s: float
+    stop_reason: str
+    tripped: bool
+    error: BaseException | None
+    recording: Path | None = None
+    guids: dict = field(default_factory=dict)
+
+    @property
+    def exit_code(self) -> int:
+        if self.error is not None:
+            return getattr(self.error, "exit_code", 1)
+        return 3 if self.tripped else 0
+
+
+def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = "fmu", duration_s: float | None = None,
+                recorder=None, progress=None) -> SessionResult:
+    """Run ``sc``. ``recorder``: an object with ``record(t_ns, row)``, ``log(t_ns, level, text)`` and
+    ``close()`` (the MCAP session recorder); ``progress``: ``advance(n_ticks)`` callback."""
+    from fmus.rig import DEFAULT_OUT, build_all
+    fmu_dir = Path(fmu_dir or DEFAULT_OUT)
+    build_all(fmu_dir)
+    tick_ns = sc.tick_us * 1000
+    system, order = build_system(sc, fmu_dir, controller)
+    algorithm = FixedStepAlgorithm(system, sc.order, order)
+    ex = Execution(algorithm, tick_ns)
+    length = duration_s if duration_s is not None else (sc.duration_s or session_length_s(controller_parameters(sc)))
+    n_steps = int(round(length * 1e9 / tick_ns))
+    log = MemoryLog(capacity=n_steps + 1)
+    sinks = [log]
+    if recorder is not None:
+        sinks.append(recorder.record)
+    monitor = SessionMonitor()
+    ex.add_observer(monitor)
+    ex.add_observer(RowObserver(sinks))
+    if recorder is not None:
+        ex.add_observer(_RecorderEvents(recorder))
+    if progress is not None:
+        ex.add_observer(ProgressObserver(progress))
+    if sc.faults:
+        ex.add_manipulator(FaultInjector(sc.faults))
+    result = ex.run(n_steps)
+    guids = {n: getattr(s, "guid", None) for n, s in system.slaves.items()}
+    return SessionResult(sc, log, list(ex.events), result.steps, tick_ns, result.wall_s, result.stop_reason,
+                         monitor.tripped_at is not None, result.error, guids=guids)
+
+
+class _RecorderEvents:
+    """Forwards events to the recorder and closes it when the run ends (also after an error)."""
+
+    def __init__(self, recorder):
+        self.recorder = recorder
+
+    def setup(self, execution):
+        for ev in execution.events:       # events logged before this observer's setup
+            self.recorder.log(ev.t_ns, ev.level, ev.text)
+
+    def step_complete(self, t_ns, execution):
+        pass
+
+    def event(self, ev):
+        self.recorder.log(ev.t_ns, ev.level, ev.text)
+
+    def finish(self, execution, error):
+        pass
+
+
+def summarise(res: SessionResult) -> dict:
+    """The run summary (the exact keys of ``kafsim run --summary-json``)."""
+    from orchestrator.metrics import rms_tracking_error_deg
+    log = res.log
+    ref = log.columns([f"ref_{j}" for j in J3])
+    meas = log.columns(list(J3))
+    rms = rms_tracking_error_deg(ref, meas)
+    torques = {j: float(np.abs(log.column(f"torque_{j}")).max()) if log.n else 0.0 for j in J3}
+    torques["psi"] = float(np.abs(log.column("T_psi")).max()) if log.n else 0.0
+    rom = {j: [float(np.degrees(log.column(j).min())), float(np.degrees(log.column(j).max()))] if log.n else [0.0, 0.0]
+           for j in J4}
+    sim_s = res.steps * res.tick_ns * 1e-9
+    return {
+        "scenario": res.scenario.name,
+        "subject": res.scenario.subject if res.scenario.mass is None and res.scenario.height is None else None,
+        "steps": res.steps,
+        "tick_s": res.tick_ns * 1e-9,
+        "rms_deg": rms,
+        "peak_torque_nm": torques,
+        "rom_deg": rom,
+        "events": [e.as_dict() for e in res.events],
+        "wall_s": res.wall_s,
+        "realtime_factor": sim_s / res.wall_s if res.wall_s > 0 else float("inf"),
+        "recording": str(res.recording) if res.recording else None,
+    }
+
+
+def peak_currents(res: SessionResult) -> dict:
+    return {j: float(np.abs(res.log.column(f"current_{j}")).max()) if res.log.n else 0.0 for j in J3}

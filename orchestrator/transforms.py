@@ -1,0 +1,86 @@
+"""Transforms on connections: the quantisation stage between plant and controller.
+
+Quantisation is part of the system (the board's encoder counters, ADC and PWM timer), not a fault,
+so it lives on the connections, apart from the manipulators. Each transform maps the vector of
+values of one connection group to the vector its targets receive. The arithmetic is the board-IO C
+code (``fmus/board_io``), the same code as the KafBoardIO FMU. Each stage can be switched off;
+"off" runs the same code at 24-bit resolution (quantisation error below 4e-7 rad, 2e-7 V, 6e-8 duty),
+and the controller is given the same resolution (see :func:`controller_resolution`).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+from fmus.board_io.model import BoardIO, default_params
+
+__all__ = ["Transform", "QuantisationConfig", "SensorSampling", "PwmToDuty", "controller_resolution"]
+
+IDEAL_BITS = 24
+
+
+class Transform:
+    """Maps a connection group's source values to target values. ``in_types``/``out_types``."""
+
+    in_types: tuple[str, ...] = ()
+    out_types: tuple[str, ...] = ()
+
+    def apply(self, values: list) -> list:  # pragma: no cover - interface
+        raise NotImplementedError
+
+
+@dataclass(frozen=True)
+class QuantisationConfig:
+    """Which stages quantise, and the ADC noise. Resolutions are the board's defaults."""
+
+    encoders: bool = True
+    adc: bool = True
+    pwm: bool = True
+    adc_noise_sd: float = 0.0      # V on the sensor output
+    seed: int = 0
+
+    def board_params(self):
+        p = default_params()
+        if not self.encoders:
+            p.counts_per_rev = 1 << IDEAL_BITS
+        if not self.adc:
+            p.adc_bits = IDEAL_BITS
+        if not self.pwm:
+            p.pwm_max = 1 << IDEAL_BITS
+        p.adc_noise_sd = self.adc_noise_sd
+        return p
+
+
+def controller_resolution(q: QuantisationConfig) -> dict:
+    """Controller parameters that must match the board's resolution."""
+    p = q.board_params()
+    return {"counts_per_rev": p.counts_per_rev, "adc_bits": p.adc_bits, "pwm_max": p.pwm_max,
+            "adc_vref": p.adc_vref, "adc_divider_theta": p.adc_divider[0], "adc_divider_phi": p.adc_divider[1],
+            "adc_divider_alpha": p.adc_divider[2]}
+
+
+class SensorSampling(Transform):
+    """4 encoder shaft angles (rad) + 3 current-sensor voltages (V) -> 4 counts + 3 ADC codes."""
+
+    in_types = ("Real",) * 7
+    out_types = ("Integer",) * 7
+
+    def __init__(self, board: BoardIO):
+        self.board = board
+
+    def apply(self, values):
+        counts, codes = self.board.sample(values[:4], values[4:])
+        return counts + codes
+
+
+class PwmToDuty(Transform):
+    """3 signed PWM commands -> 3 duties in [-1, 1]."""
+
+    in_types = ("Integer",) * 3
+    out_types = ("Real",) * 3
+
+    def __init__(self, board: BoardIO):
+        self.board = board
+
+    def apply(self, values):
+        return self.board.actuate(values)
