@@ -17,7 +17,8 @@ fmus: $(STAMP)
 	$(BIN)/kafsim build-fmus
 
 run: $(STAMP)
-	$(BIN)/kafsim torques --subject 2 --trajectory sine --rate 100 --out recordings/torques.csv --plot recordings/torques.png
+	$(BIN)/kafsim build-fmus
+	$(BIN)/kafsim run paper-sim --subject 2 --summary-json recordings/paper-sim_s2.json --plot recordings/paper-sim_s2.png
 
 test: $(STAMP)
 	$(BIN)/python -m pytest

@@ -31,7 +31,10 @@ COLUMN_SOURCES.update({f"torque_est_{j}": ("c", f"torque_est_{j}") for j in J3})
 COLUMN_SOURCES.update({f"encoder_count_{j}": ("ci", f"encoder_count_{j}") for j in J4})
 COLUMN_SOURCES.update({f"adc_code_{j}": ("ci", f"adc_code_{j}") for j in J3})
 COLUMN_SOURCES.update({"status": ("c", "status"), "phase": ("c", "phase"), "cycle": ("c", "cycle")})
-RECORD_COLUMNS = list(COLUMN_SOURCES)
+from orchestrator.recording.session import RECORD_COLUMNS  # noqa: E402  (the recording's contract)
+
+if list(COLUMN_SOURCES) != list(RECORD_COLUMNS):  # pragma: no cover - a programming error
+    raise ImportError("observers.COLUMN_SOURCES does not follow recording.RECORD_COLUMNS")
 
 STATUS_BITS = {0: "running", 1: "dwell", 2: "finished", 3: "tripped", 4: "robot ROM limit", 5: "session ROM limit",
                6: "tracking error limit", 7: "encoder count jump", 8: "encoder stuck (motor-model mismatch)",

@@ -174,8 +174,7 @@ class _RecorderEvents:
         self.recorder = recorder
 
     def setup(self, execution):
-        for ev in execution.events:       # events logged before this observer's setup
-            self.recorder.log(ev.t_ns, ev.level, ev.text)
+        pass
 
     def step_complete(self, t_ns, execution):
         pass

@@ -10,6 +10,7 @@ The protocol is ``docs/protocol.md``; running against a real board, ``docs/hil.m
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 
 __all__ = ["register", "DUE_USB_IDS"]
@@ -104,10 +105,16 @@ def run_emulate(args) -> int:
     emu = start_emulator(baud=args.baud, watchdog_ms=args.watchdog_ms, echo_stderr=True)
     print(emu.port, flush=True)
     print(f"emulated board on {emu.port}; Ctrl-C stops it", file=sys.stderr, flush=True)
+
+    def on_term(signum, frame):
+        raise KeyboardInterrupt
+
+    old = signal.signal(signal.SIGTERM, on_term)
     try:
         emu.process.wait()
     except KeyboardInterrupt:
         pass
     finally:
+        signal.signal(signal.SIGTERM, old)
         emu.stop()
     return 0

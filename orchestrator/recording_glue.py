@@ -1,0 +1,63 @@
+"""Opens the MCAP session recorder for a run: default path, metadata, scenario attachment."""
+
+from __future__ import annotations
+
+import datetime as _dt
+import hashlib
+import json
+import subprocess
+from pathlib import Path
+
+__all__ = ["RECORDINGS_DIR", "default_recording_path", "open_recorder", "run_metadata"]
+
+RECORDINGS_DIR = Path(__file__).resolve().parent.parent / "recordings"
+
+
+def default_recording_path(sc) -> Path:
+    stamp = _dt.datetime.now(_dt.timezone.utc).strftime("%Y%m%dT%H%M%SZ")
+    subject = f"s{sc.subject}" if sc.subject is not None and sc.mass is None and sc.height is None else "scustom"
+    return RECORDINGS_DIR / f"{stamp}_{sc.name}_{subject}.mcap"
+
+
+def _git_revision() -> str:
+    try:
+        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
+                             cwd=Path(__file__).resolve().parent)
+        return out.stdout.strip() if out.returncode == 0 else "unknown"
+    except (OSError, subprocess.SubprocessError):
+        return "unknown"
+
+
+def run_metadata(sc) -> dict[str, str]:
+    """Everything needed to reproduce the run (MCAP metadata record ``kafsim``)."""
+    from importlib.metadata import version
+    from fmpy import read_model_description
+    from fmus.rig import build_all
+    from orchestrator.session import controller_parameters, plant_parameters_for
+    meta = {"kafsim_version": version("kafsim"), "git_revision": _git_revision(), "scenario": sc.name,
+            "scenario_toml": sc.text, "order": sc.order, "tick_us": str(sc.tick_us),
+            "plant_parameters": json.dumps(plant_parameters_for(sc), sort_keys=True),
+            "controller_parameters": json.dumps(controller_parameters(sc), sort_keys=True),
+            "quantisation": json.dumps(sc.quantisation.__dict__, sort_keys=True),
+            "faults": json.dumps([f.__dict__ for f in sc.faults])}
+    for name, path in build_all().items():
+        if path.suffix == ".fmu":
+            meta[f"{name}_guid"] = read_model_description(str(path)).guid
+            meta[f"{name}_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    return meta
+
+
+def open_recorder(path, sc):
+    """(SessionRecorder, path) for scenario ``sc``; ``path`` None gives the default name."""
+    import warnings
+    from fmus.plant.model import plant_parameters
+    from orchestrator.recording import SessionRecorder
+    p = Path(path) if path else default_recording_path(sc)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        z_B = plant_parameters(sc.subject, sc.mass, sc.height).rb[40]   # the subject's ankle point
+    rec = SessionRecorder(p, scenario_name=sc.name, tick_ns=sc.tick_us * 1000, z_B=z_B,
+                          metadata=run_metadata(sc), scenario_text=sc.text or None,
+                          scenario_filename=sc.path.name if sc.path else f"{sc.name}.toml")
+    return rec, p

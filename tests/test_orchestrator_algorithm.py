@@ -1,0 +1,163 @@
+"""Issue 4: the co-simulation algorithm with mock slaves (no FMU needed)."""
+
+from __future__ import annotations
+
+import pytest
+
+from orchestrator.algorithm import FixedStepAlgorithm
+from orchestrator.errors import InputError
+from orchestrator.execution import Execution, Observer
+from orchestrator.manipulators import Fault, FaultInjector
+from orchestrator.slave import FunctionSlave
+from orchestrator.system import SystemStructure
+from orchestrator.transforms import Transform
+
+
+def loop_system():
+    """plant: y = number of completed steps' sum of u; controller: u = y + 1000 (records what it saw)."""
+    def plant(t, dt, inp, st):
+        st["x"] = st.get("x", 0) + inp["u"]
+        return {"y": st["x"]}
+
+    def ctrl(t, dt, inp, st):
+        st.setdefault("seen", []).append((t, inp["y"]))
+        return {"u": inp["y"] + 1}
+    p = FunctionSlave("plant", {"u": "Integer"}, {"y": "Integer"}, plant)
+    c = FunctionSlave("controller", {"y": "Integer"}, {"u": "Integer"}, ctrl)
+    s = SystemStructure()
+    s.add_slave(p)
+    s.add_slave(c)
+    s.connect("plant.y", "controller.y")
+    s.connect("controller.u", "plant.u")
+    return s, p, c
+
+
+def test_firmware_order_controller_sees_y_k_and_its_u_k_drives_the_same_step():
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
+    ex.run(4)
+    # x_{k+1} = x_k + (x_k + 1): 0 -> 1 -> 3 -> 7 -> 15; the controller saw x_k at t_k
+    assert c.state["seen"] == [(0, 0), (1_000_000, 1), (2_000_000, 3), (3_000_000, 7)]
+    assert p.state["x"] == 15
+
+
+def test_jacobi_order_delays_by_one_step():
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "jacobi", ["controller", "plant"]), 1_000_000)
+    ex.run(4)
+    # u reaches the plant one step late: plant adds u_{k-1}
+    assert [y for _, y in c.state["seen"]] == [0, 0, 1, 2]
+    assert p.state["x"] == 0 + 1 + 1 + 2     # the plant adds u_{k-1}: 0, 1, 1, 2
+
+
+def test_time_grid_is_integer_and_drift_free_over_a_million_steps():
+    class Times(Observer):
+        def __init__(self):
+            self.n, self.last, self.bad = 0, None, 0
+
+        def step_complete(self, t_ns, execution):
+            if t_ns != 7 + self.n * 333_333:
+                self.bad += 1
+            self.n += 1
+            self.last = t_ns
+    s = SystemStructure()
+    s.add_slave(FunctionSlave("a", {}, {}, lambda t, dt, i, st: {}))
+    obs = Times()
+    ex = Execution(FixedStepAlgorithm(s, "firmware"), 333_333, start_ns=7)
+    ex.add_observer(obs)
+    res = ex.run(1_000_000)
+    assert obs.bad == 0 and obs.n == 1_000_000
+    assert obs.last == 7 + 999_999 * 333_333 and isinstance(obs.last, int)
+    assert res.t_end_ns == 7 + 1_000_000 * 333_333
+    # the float sum the grid avoids would have drifted
+    t = 7e-9
+    for _ in range(1_000_000):
+        t += 333_333e-9
+    assert abs(t - res.t_end_ns * 1e-9) > 1e-9
+
+
+class Double(Transform):
+    in_types, out_types = ("Integer",), ("Real",)
+
+    def apply(self, values):
+        return [2.0 * values[0]]
+
+
+def test_connection_checks_list_every_problem():
+    a = FunctionSlave("a", {"i": "Integer"}, {"o": "Integer", "r": "Real"}, lambda *x: {})
+    b = FunctionSlave("b", {"x": "Real", "n": "Integer"}, {"z": "Real"}, lambda *x: {})
+    s = SystemStructure()
+    s.add_slave(a)
+    s.add_slave(b, {"nope": 1})
+    s.connect("a.o", "b.x")            # Integer -> Real without a transform
+    s.connect("a.r", "b.n")            # Real -> Integer
+    s.connect("b.z", "a.o")            # target is an output
+    s.connect("c.q", "b.x")            # no slave c; and b.x fed twice
+    s.connect("a.missing", "b.n")      # unknown variable; b.n fed twice
+    s.connect(["a.o", "a.o"], ["b.x"], Double())   # transform arity
+    probs = s.problems()
+    text = "\n".join(probs)
+    assert "a.o is Integer but b.x is Real" in text
+    assert "a.r is Real but b.n is Integer" in text
+    assert "target a.o is a output, not an input" in text
+    assert "no slave named 'c'" in text
+    assert "b.x is fed by two connections" in text and "b.n is fed by two connections" in text
+    assert "a has no variable 'missing'" in text
+    assert "transform Double maps 1 -> 1 values" in text
+    assert "parameter b.nope" in text
+    with pytest.raises(InputError, match="problem"):
+        FixedStepAlgorithm(s)
+
+
+def test_transform_on_a_connection_and_a_clean_system_passes():
+    a = FunctionSlave("a", {}, {"o": "Integer"}, lambda t, dt, i, st: {"o": t // 1000})
+    seen = []
+    b = FunctionSlave("b", {"x": "Real"}, {}, lambda t, dt, i, st: seen.append(i["x"]) or {})
+    s = SystemStructure()
+    s.add_slave(a)
+    s.add_slave(b)
+    s.connect(["a.o"], ["b.x"], Double())
+    assert s.problems() == []
+    Execution(FixedStepAlgorithm(s, "firmware", ["a", "b"]), 1000).run(3)
+    assert seen == [0.0, 2.0, 4.0]
+
+
+def test_fault_injector_installs_and_clears_modifiers_at_their_ticks():
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
+    ex.add_manipulator(FaultInjector([Fault("encoder_jump", 0.002, "y", until_s=0.004, counts=100)],
+                                     controller="controller"))
+    # the generic fault targets controller.encoder_count_<joint>; point it at our mock input
+    Fault.target = lambda self, plant="plant", controller="controller": "controller.y"
+    try:
+        ex.run(6)
+    finally:
+        del Fault.target
+    seen = [y for _, y in c.state["seen"]]
+    x = [0]
+    for k in range(6):                      # replay: +100 on what the controller sees in [2 ms, 4 ms)
+        y = x[-1] + (100 if 2 <= k < 4 else 0)
+        x.append(x[-1] + y + 1)
+    assert seen == [x[k] + (100 if 2 <= k < 4 else 0) for k in range(6)]
+    assert [e.text for e in ex.events] == ["fault injected: y encoder jumps by 100 counts",
+                                          "fault cleared: y encoder jumps by 100 counts"]
+    assert [e.t_ns for e in ex.events] == [2_000_000, 4_000_000]
+
+
+def test_a_failing_slave_stops_the_run_records_the_error_and_terminates_all():
+    from orchestrator.slave import SlaveError
+
+    def boom(t, dt, i, st):
+        if t >= 3000:
+            raise SlaveError("b: link lost")
+        return {}
+    a = FunctionSlave("a", {}, {}, lambda *x: {})
+    b = FunctionSlave("b", {}, {}, boom)
+    s = SystemStructure()
+    s.add_slave(a)
+    s.add_slave(b)
+    ex = Execution(FixedStepAlgorithm(s), 1000)
+    res = ex.run(10)
+    assert isinstance(res.error, SlaveError) and res.steps == 3
+    assert ex.events[-1].level == "ERROR" and "link lost" in ex.events[-1].text
+    assert a.calls[-1][0] == "terminate" and b.calls[-1][0] == "terminate"

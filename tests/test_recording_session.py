@@ -1,0 +1,240 @@
+"""Issue 5: a synthetic 3 s session recorded with SessionRecorder, read back by the mcap library,
+by our reader and by Rerun (``rerun mcap check``, ``rerun mcap convert`` and the .rrd's content)."""
+
+from __future__ import annotations
+
+import struct
+
+import numpy as np
+import pytest
+
+from orchestrator.recording import cdr
+from orchestrator.recording.reader import RecordingError, read_recording, scan_mcap
+from orchestrator.recording.recovery import recover_file
+from orchestrator.recording.session import RECORD_COLUMNS, TOPICS, SessionRecorder
+from tests.test_recording_support import (EVENTS, SCENARIO_TEXT, TICK_NS, Z_B, record_session, rerun_cli,
+                                          rrd_chunks, synthetic_rows)
+
+C = {c: i for i, c in enumerate(RECORD_COLUMNS)}
+N = 3000                                              # 3 s at 1 kHz
+
+
+@pytest.fixture(scope="module")
+def session(tmp_path_factory):
+    path = tmp_path_factory.mktemp("rec") / "synthetic.mcap"
+    t_ns, rows = record_session(path, N)
+    return path, t_ns, rows
+
+
+@pytest.fixture(scope="module")
+def rrd(session):
+    path = session[0]
+    out = path.with_suffix(".rrd")
+    proc = rerun_cli("mcap", "convert", path, "-o", out, "--timeline-type", "duration", "--application-id", "kafsim")
+    assert proc.returncode == 0, proc.stderr
+    return rrd_chunks(out)
+
+
+def test_record_columns_contract():
+    assert RECORD_COLUMNS[:8] == ["ref_theta", "ref_phi", "ref_alpha", "ref_psi", "theta", "phi", "alpha", "psi"]
+    assert RECORD_COLUMNS[12:16] == ["torque_theta", "torque_phi", "torque_alpha", "T_psi"]
+    assert RECORD_COLUMNS[-3:] == ["status", "phase", "cycle"]
+    assert len(RECORD_COLUMNS) == len(set(RECORD_COLUMNS)) == 38
+
+
+def test_rerun_mcap_check_reports_no_problems(session):
+    proc = rerun_cli("mcap", "check", "--full", session[0])
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    lines = [ln for ln in proc.stdout.splitlines() if ln.startswith(("ok ", "warn", "err", "fail"))]
+    assert len(lines) >= 14 and all(ln.startswith("ok ") for ln in lines), proc.stdout
+    assert "ros2_timestamp" in proc.stdout
+
+
+def test_mcap_library_reads_every_message_bit_exact(session):
+    mcap_reader = pytest.importorskip("mcap.reader")
+    ros2 = pytest.importorskip("mcap_ros2.decoder")
+    path, t_ns, rows = session
+    got: dict[str, list] = {}
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[ros2.DecoderFactory()])
+        summary = reader.get_summary()
+        for schema, channel, message, msg in reader.iter_decoded_messages(log_time_order=False):
+            got.setdefault(channel.topic, []).append((message.log_time, message.publish_time, msg))
+        metadata = list(reader.iter_metadata())
+        attachments = list(reader.iter_attachments())
+    assert summary.statistics.message_count == sum(len(v) for v in got.values())
+    assert sorted(got) == sorted(t for t, *_ in TOPICS)
+    for topic, typ, fields, _ in TOPICS[:10]:
+        msgs = got[topic]
+        assert [m[0] for m in msgs] == t_ns.tolist(), topic                   # log time = sim time
+        assert all(m[0] == m[1] for m in msgs)                                # = publish time
+        for field, cols in fields.items():
+            vals = np.array([getattr(m[2], field) for m in msgs], dtype=np.float64)
+            assert vals.tobytes() == np.ascontiguousarray(rows[:, cols]).tobytes(), (topic, field)
+        if typ == "sensor_msgs/msg/JointState":
+            assert all(list(m[2].name) == ["theta", "phi", "alpha", "psi"] for m in msgs[:5])
+            stamps = [m[2].header.stamp.sec * 10**9 + m[2].header.stamp.nanosec for m in msgs]
+            assert stamps == t_ns.tolist()                                   # = header stamp
+    status = got["/controller/status"][0][2]
+    assert status.layout.dim[0].label == "status,phase,cycle"
+    assert [m[0] for m in got["/joint_states/reference"][:1]] == [0]
+    assert len(got["/joint_states/reference"][0][2].velocity) == 0             # reference: position only
+    # /tf at 50 Hz with the measured pose; /tf_static and /robot_description once at t = 0
+    tf = got["/tf"]
+    assert [m[0] for m in tf] == list(range(0, 3_000_000_000, 20_000_000))
+    k = 50                                                                      # t = 1 s
+    tr = tf[k][2].transforms
+    assert [(x.header.frame_id, x.child_frame_id) for x in tr] == [
+        ("base", "us"), ("us", "ls"), ("ls", "ff"), ("ff", "fp")]
+    row = rows[k * 20]
+    assert tr[0].transform.rotation.x == pytest.approx(np.sin(row[C["theta"]] / 2), abs=1e-15)
+    assert tr[1].transform.rotation.z == pytest.approx(np.sin(row[C["phi"]] / 2), abs=1e-15)
+    assert tr[3].transform.rotation.y == pytest.approx(np.sin(row[C["psi"]] / 2), abs=1e-15)
+    assert tr[2].transform.translation.z == Z_B and tr[2].header.stamp.sec == 1
+    static = got["/tf_static"]
+    assert len(static) == 1 and static[0][0] == 0
+    assert (static[0][2].transforms[0].header.frame_id, static[0][2].transforms[0].child_frame_id) == ("world", "base")
+    desc = got["/robot_description"]
+    assert len(desc) == 1 and desc[0][0] == 0 and desc[0][2].data.startswith("<?xml")
+    logs = got["/rosout"]
+    assert [(m[0], m[2].level, m[2].name, m[2].msg) for m in logs] == [
+        (t, cdr.LOG_LEVELS[lv], "kafsim", txt) for t, lv, txt in EVENTS]
+    meta = {m.name: m.metadata for m in metadata}["kafsim"]
+    assert meta["subject"] == "2" and meta["scenario_name"] == "synthetic" and meta["host"]
+    assert meta["wall_clock_start"].endswith("Z") and meta["tick_ns"] == str(TICK_NS)
+    assert [(a.name, a.media_type, a.data.decode()) for a in attachments] == [
+        ("synthetic.toml", "application/toml", SCENARIO_TEXT)]
+
+
+def test_chunks_span_at_most_the_flush_interval(session):
+    mcap_reader = pytest.importorskip("mcap.reader")
+    with open(session[0], "rb") as f:
+        idx = mcap_reader.make_reader(f).get_summary().chunk_indexes
+    assert len(idx) >= 30
+    assert all(c.message_end_time - c.message_start_time < 100_000_000 for c in idx)
+    assert all(a.message_end_time < b.message_start_time for a, b in zip(idx, idx[1:]))   # in time order
+
+
+def test_our_reader_agrees(session):
+    path, t_ns, rows = session
+    rec = read_recording(path)
+    assert rec.complete and rec.duration_s == pytest.approx(2.999)
+    meas, ref = rec.joint_states("/joint_states/measured"), rec.joint_states("/joint_states/reference")
+    assert np.array_equal(meas.t_ns, t_ns) and meas.names == ["theta", "phi", "alpha", "psi"]
+    assert meas.position.tobytes() == np.ascontiguousarray(rows[:, 4:8]).tobytes()
+    assert meas.velocity.tobytes() == np.ascontiguousarray(rows[:, 8:12]).tobytes()
+    assert meas.effort.tobytes() == np.ascontiguousarray(rows[:, 12:16]).tobytes()
+    assert ref.position.tobytes() == np.ascontiguousarray(rows[:, 0:4]).tobytes() and ref.velocity.shape == (N, 0)
+    t, enc, labels = rec.float_arrays("/sensors/encoder_counts")
+    assert labels == ["theta,phi,alpha,psi"] and np.array_equal(enc, rows[:, 28:32])
+    assert [(e.t_ns, e.level, e.text) for e in rec.events()] == EVENTS
+    assert {c.topic: c.message_count for c in rec.channels}["/tf"] == 150
+
+
+def test_rrd_has_plots_events_and_the_moving_leg(rrd):
+    by_entity: dict[str, list] = {}
+    for ent, static, rb in rrd:
+        by_entity.setdefault(ent, []).append((static, rb))
+    # Scalars for reference and measured positions of all four joints
+    for topic in ("/joint_states/reference/position", "/joint_states/measured/position"):
+        batches = [rb for static, rb in by_entity[topic] if "Scalars:scalars" in rb.schema.names]
+        assert sum(rb.num_rows for rb in batches) == N, topic
+        first = batches[0].slice(0, 1).to_pylist()[0]
+        assert first["SeriesLines:names"] == ["theta", "phi", "alpha", "psi"]
+        assert len(first["Scalars:scalars"]) == 4
+    _, rows = synthetic_rows(N)
+    last = [rb for _, rb in by_entity["/joint_states/measured/position"]][-1]
+    assert last.slice(last.num_rows - 1).to_pylist()[0]["Scalars:scalars"] == rows[-1, 4:8].tolist()
+    # the events as a TextLog
+    logs = [r for _, rb in by_entity["/rosout"] if "TextLog:text" in rb.schema.names for r in rb.to_pylist()]
+    assert [(r["TextLog:text"][0], r["TextLog:level"][0]) for r in logs] == [      # Rerun adds the logger name
+        ("[kafsim] session start", "INFO"), ("[kafsim] phi near its limit", "WARN"),
+        ("[kafsim] synthetic fault injected", "ERROR")]
+    # Transform3D for every URDF joint, animated at 50 Hz, plus world -> base
+    tf = [r for _, rb in by_entity["/tf"] if "Transform3D:child_frame" in rb.schema.names for r in rb.to_pylist()]
+    pairs = {(r["Transform3D:parent_frame"][0], r["Transform3D:child_frame"][0]) for r in tf}
+    assert pairs == {("base", "us"), ("us", "ls"), ("ls", "ff"), ("ff", "fp")}
+    assert len(tf) == 4 * 150
+    static_tf = [r for _, rb in by_entity["/tf_static"] if "Transform3D:child_frame" in rb.schema.names
+                 for r in rb.to_pylist()]
+    assert [(r["Transform3D:parent_frame"][0], r["Transform3D:child_frame"][0])
+            for r in static_tf] == [("world", "base")]
+    # the URDF became 3D geometry for every link
+    geometry_links = {e.split("/")[3] for e in by_entity if e.startswith("/kafsim/visual_geometries/")}
+    assert geometry_links == {"base", "us", "ls", "ff", "fp"}
+
+
+def test_exception_in_with_block_logs_error_and_closes(tmp_path):
+    path = tmp_path / "boom.mcap"
+    t_ns, rows = synthetic_rows(250)
+    with pytest.raises(RuntimeError, match="plant diverged"):
+        with SessionRecorder(path, scenario_name="boom", tick_ns=TICK_NS, z_B=Z_B, metadata={}) as rec:
+            for i in range(250):
+                rec.record(int(t_ns[i]), rows[i])
+            raise RuntimeError("plant diverged")
+    r = read_recording(path)                         # complete: summary and footer written
+    assert r.complete
+    assert [(e.t_ns, e.level, e.text) for e in r.events()] == [(249_000_000, "ERROR", "RuntimeError: plant diverged")]
+    assert r.channel("/joint_states/measured").message_count == 250
+
+
+def test_record_rejects_bad_rows_and_times(tmp_path):
+    rec = SessionRecorder(tmp_path / "x.mcap", scenario_name="x", tick_ns=TICK_NS, z_B=Z_B, metadata={})
+    rec.record(5_000_000, np.zeros(len(RECORD_COLUMNS)))
+    with pytest.raises(ValueError):
+        rec.record(6_000_000, np.zeros(3))
+    with pytest.raises(ValueError, match="back in time"):
+        rec.record(4_000_000, np.zeros(len(RECORD_COLUMNS)))
+    with pytest.raises(ValueError, match="level"):
+        rec.log(6_000_000, "NOTICE", "x")
+    rec.close()
+    assert rec.close() == tmp_path / "x.mcap"        # idempotent
+    with pytest.raises(ValueError, match="closed"):
+        rec.record(7_000_000, np.zeros(len(RECORD_COLUMNS)))
+    with pytest.raises(ValueError, match="tick_ns"):
+        SessionRecorder(tmp_path / "y.mcap", scenario_name="y", tick_ns=0, z_B=Z_B, metadata={})
+
+
+def test_truncated_file_raises_unless_recovered(session, tmp_path):
+    data = session[0].read_bytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(data[:len(data) * 2 // 3])
+    with pytest.raises(RecordingError, match="truncated"):
+        read_recording(cut)
+    rec = read_recording(cut, recover=True)
+    assert not rec.complete and 1.5 < rec.duration_s < 2.5
+    (tmp_path / "junk.mcap").write_bytes(b"not an mcap file at all")
+    with pytest.raises(RecordingError, match="not an MCAP file"):
+        read_recording(tmp_path / "junk.mcap")
+    with pytest.raises(RecordingError, match="no such file"):
+        read_recording(tmp_path / "missing.mcap")
+
+
+def test_every_cut_point_recovers_a_prefix(tmp_path):
+    """Cut a small recording at many byte positions: recovery keeps exactly the complete chunks."""
+    path = tmp_path / "small.mcap"
+    t_ns, rows = record_session(path, 400, events=[(0, "INFO", "a"), (150_000_000, "WARN", "b")])
+    data = path.read_bytes()
+    scan = scan_mcap(path)
+    ends = sorted(c.offset for c in scan.chunks)
+    rng = np.random.default_rng(1)
+    cuts = sorted(set(rng.integers(60, len(data), 25).tolist()) | {e + 9 for e in ends} | {len(data) - 1})
+    tried = 0
+    for cut in cuts:
+        src = tmp_path / f"cut{cut}.mcap"
+        src.write_bytes(data[:cut])
+        if not scan_mcap(src).channels:
+            continue
+        tried += 1
+        rep = recover_file(src, tmp_path / f"rec{cut}.mcap")
+        rec = read_recording(rep.output)
+        n = rec.channel("/joint_states/measured").message_count
+        if n:
+            meas = rec.joint_states("/joint_states/measured")
+            assert np.array_equal(meas.t_ns, t_ns[:n])                    # a prefix, in order
+            assert meas.position.tobytes() == np.ascontiguousarray(rows[:n, 4:8]).tobytes()
+        chunk_ends = [c.offset + 9 + struct.unpack_from("<Q", data, c.offset + 1)[0] for c in scan.chunks]
+        assert rep.chunks == sum(1 for e in chunk_ends if e <= cut), cut
+        src.unlink()
+        rep.output.unlink()
+    assert tried >= 20
