@@ -162,10 +162,10 @@ for _j in MOTORS:
          f"{_j}-PI integral gain (paper simulation set, sec. 4.2)")
 _add("supply_voltage", "double", "V", 12.0, 0.1, 100.0,
      "motor supply; the PI output saturates at +-supply_voltage and maps to +-pwm_max")
-_add("pwm_max", "int32", "-", 4095, 1, 65535, "PWM full scale (Arduino Due 12-bit PWM)")
+_add("pwm_max", "int32", "-", 4095, 1, 1 << 24, "PWM full scale (Arduino Due 12-bit PWM; 2^24 = ideal, quantisation off)")
 
 _section("Encoders (HEDS-9700, sec. 3)")
-_add("counts_per_rev", "int32", "counts", 800, 1, 10_000_000,
+_add("counts_per_rev", "int32", "counts", 800, 1, 1 << 24,
      "counts per encoder-shaft revolution: 200 pulses x4 quadrature decoding")
 _per_joint("enc_gear_{j}", JOINTS, "double", "-",
            {"theta": 1.0, "phi": 7.5, "alpha": 1.0, "psi": 1.0}, 0.001, 10000.0,

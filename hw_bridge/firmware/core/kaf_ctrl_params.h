@@ -109,10 +109,11 @@ typedef struct KafCtrlParams {
         /* [V] default 12, range [0.1, 100]: motor supply; the PI output saturates at
            +-supply_voltage and maps to +-pwm_max */
     int32_t pwm_max;
-        /* [-] default 4095, range [1, 65535]: PWM full scale (Arduino Due 12-bit PWM) */
+        /* [-] default 4095, range [1, 16777216]: PWM full scale (Arduino Due 12-bit PWM; 2^24 =
+           ideal, quantisation off) */
     /* --- Encoders (HEDS-9700, sec. 3) --- */
     int32_t counts_per_rev;
-        /* [counts] default 800, range [1, 10000000]: counts per encoder-shaft revolution: 200
+        /* [counts] default 800, range [1, 16777216]: counts per encoder-shaft revolution: 200
            pulses x4 quadrature decoding */
     double  enc_gear_theta;
         /* [-] default 1, range [0.001, 10000]: encoder-shaft revolutions per theta revolution (phi:
@@ -330,8 +331,8 @@ typedef struct KafCtrlParams {
     X(D, kp_alpha, "V/rad", 600.0, 0.0, 1000000.0) \
     X(D, ki_alpha, "V/(rad s)", 80.0, 0.0, 1000000.0) \
     X(D, supply_voltage, "V", 12.0, 0.1, 100.0) \
-    X(I, pwm_max, "-", 4095, 1.0, 65535.0) \
-    X(I, counts_per_rev, "counts", 800, 1.0, 10000000.0) \
+    X(I, pwm_max, "-", 4095, 1.0, 16777216.0) \
+    X(I, counts_per_rev, "counts", 800, 1.0, 16777216.0) \
     X(D, enc_gear_theta, "-", 1.0, 0.001, 10000.0) \
     X(D, enc_gear_phi, "-", 7.5, 0.001, 10000.0) \
     X(D, enc_gear_alpha, "-", 1.0, 0.001, 10000.0) \

@@ -1,0 +1,45 @@
+# Arduino Due build of the kafsim board firmware (arduino-cli, core arduino:sam).
+#
+#   make -C hw_bridge/firmware/due stage                 # sketch folder in build/due/kafsim_due
+#   make -C hw_bridge/firmware/due compile               # arduino-cli compile
+#   make -C hw_bridge/firmware/due upload PORT=/dev/ttyACM0
+#   make -C hw_bridge/firmware/due host                  # the sketch + stub HAL with host gcc
+#
+# arduino-cli compiles every .c/.cpp of a sketch folder, so `stage` makes one flat folder with
+# the sketch, its HAL and the controller core + protocol copied from ../core (kaf_hal_stub.c
+# stays out). See README.md in this folder and docs/hil.md.
+ARDUINO_CLI ?= arduino-cli
+FQBN        ?= arduino:sam:arduino_due_x_dbg
+PORT        ?= /dev/ttyACM0
+ROOT        := ../../..
+SKETCH      := $(ROOT)/build/due/kafsim_due
+CORE        := ../core
+SOURCES     := kafsim_due.ino kaf_sketch.c kaf_sketch.h kaf_hal.h kaf_hal_due.cpp \
+               $(CORE)/kaf_ctrl.c $(CORE)/kaf_ctrl.h $(CORE)/kaf_ctrl_params.h \
+               $(CORE)/kaf_proto.c $(CORE)/kaf_proto.h
+CC          ?= cc
+HOST_CFLAGS ?= -std=c99 -O2 -Wall -Wextra -Werror -pedantic
+
+.PHONY: stage compile upload host clean core
+stage:
+	rm -rf $(SKETCH)
+	mkdir -p $(SKETCH)
+	cp $(SOURCES) $(SKETCH)/
+
+core:
+	$(ARDUINO_CLI) core update-index
+	$(ARDUINO_CLI) core install arduino:sam
+
+compile: stage
+	$(ARDUINO_CLI) compile --fqbn $(FQBN) --warnings all $(SKETCH)
+
+upload: compile
+	$(ARDUINO_CLI) upload --fqbn $(FQBN) -p $(PORT) $(SKETCH)
+
+host:
+	mkdir -p $(ROOT)/build/due
+	$(CC) $(HOST_CFLAGS) -I. -I$(CORE) -c kaf_sketch.c -o $(ROOT)/build/due/kaf_sketch.o
+	$(CC) $(HOST_CFLAGS) -I. -c kaf_hal_stub.c -o $(ROOT)/build/due/kaf_hal_stub.o
+
+clean:
+	rm -rf $(ROOT)/build/due
