@@ -21,6 +21,16 @@ from orchestrator.system import SystemStructure, split_name
 
 __all__ = ["ORDERS", "FixedStepAlgorithm"]
 
+
+def _getter(indices):
+    """A function returning the list of ``seq[i]`` for ``indices`` (one C-level call)."""
+    from operator import itemgetter
+    if len(indices) == 1:
+        i = indices[0]
+        return lambda seq: [seq[i]]
+    g = itemgetter(*indices)
+    return lambda seq: list(g(seq))
+
 ORDERS = ("firmware", "jacobi")
 
 
@@ -46,8 +56,12 @@ class FixedStepAlgorithm:
         for name in self.slave_order:
             slave = sysm.slaves[name]
             table = slave.variables()
-            self.input_names[name] = [n for n, v in table.items() if v.causality == "input"]
-            self.output_names[name] = [n for n, v in table.items() if v.causality == "output"]
+            # grouped by type (stable): each type is one contiguous slice, one call to the slave
+            rank = {"Real": 0, "Integer": 1, "Boolean": 2}
+            self.input_names[name] = sorted((n for n, v in table.items() if v.causality == "input"),
+                                            key=lambda n: rank.get(table[n].type, 3))
+            self.output_names[name] = sorted((n for n, v in table.items() if v.causality == "output"),
+                                             key=lambda n: rank.get(table[n].type, 3))
             self.inputs[name] = [self._start(table[n]) for n in self.input_names[name]]
             slave.setup(start_ns, sysm.parameters.get(name, {}))
             slave.bind(self.input_names[name], self.output_names[name])
@@ -65,7 +79,9 @@ class FixedStepAlgorithm:
             src = [(s, self._index[s][v]) for s, v in map(split_name, c.sources)]
             tgt_slave = split_name(c.targets[0])[0]
             tgt = [self._in_index[tgt_slave][split_name(q)[1]] for q in c.targets]
-            self._into[tgt_slave].append((src, tgt, c.transform))
+            one = src[0][0] if len({s for s, _ in src}) == 1 else None    # all from one slave: one getter
+            getter = _getter([i for _, i in src]) if one else None
+            self._into[tgt_slave].append((src, tgt, c.transform, one, getter))
         if self.order == "jacobi":
             self._transfer_all(start_ns)
         self.before = {n: list(v) for n, v in self.outputs.items()}
@@ -103,17 +119,21 @@ class FixedStepAlgorithm:
     def _gather(self, name: str, t_ns: int) -> None:
         ins = self.inputs[name]
         outs, omods = self.outputs, self._out_mods
-        for src, tgt, tr in self._into[name]:
+        for src, tgt, tr, one, getter in self._into[name]:
             if omods:
                 vals = [omods[(s, i)](outs[s][i], t_ns) if (s, i) in omods else outs[s][i] for s, i in src]
+            elif one is not None:
+                vals = getter(outs[one])
             else:
                 vals = [outs[s][i] for s, i in src]
             if tr is not None:
                 vals = tr.apply(vals)
             for i, v in zip(tgt, vals):
                 ins[i] = v
-        for i, fn in self._in_mods[name].items():
-            ins[i] = fn(ins[i], t_ns)
+        mods = self._in_mods[name]
+        if mods:
+            for i, fn in mods.items():
+                ins[i] = fn(ins[i], t_ns)
 
     def _transfer_all(self, t_ns: int) -> None:
         for name in self.slave_order:

@@ -25,7 +25,7 @@ _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pend
 
 
 def _callbacks(logger):
-    """fmi2CallbackFunctions whose logger collects the FMU's (formatted) messages."""
+    """fmi2CallbackFunctions whose logger collects the FMU's messages."""
     from fmpy import calloc, free
     from fmpy.fmi2 import (fmi2CallbackAllocateMemoryTYPE, fmi2CallbackFreeMemoryTYPE, fmi2CallbackFunctions,
                            fmi2CallbackLoggerTYPE)
@@ -33,11 +33,9 @@ def _callbacks(logger):
     cb.logger = fmi2CallbackLoggerTYPE(logger)
     cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(calloc)
     cb.freeMemory = fmi2CallbackFreeMemoryTYPE(free)
-    try:
-        from fmpy.logging import addLoggerProxy
-        addLoggerProxy(ctypes.byref(cb))   # formats printf-style messages before they reach Python
-    except Exception:  # pragma: no cover - older fmpy
-        pass
+    # No fmpy.logging.addLoggerProxy here: it keeps ONE process-wide pointer to the last logger
+    # registered, so fmpy's own default callbacks would later call ours after it is freed.
+    # kafsim's FMUs pass preformatted messages (with '%' escaped as '%%').
     return cb
 
 
@@ -84,7 +82,8 @@ class FmuSlave:
         unzip = extract(str(self.path), unzipdir=self._tmp)
 
         def logger(component, instance, status, category, message):
-            self.log.append(message.decode(errors="replace") if isinstance(message, bytes) else str(message))
+            text = message.decode(errors="replace") if isinstance(message, bytes) else str(message)
+            self.log.append(text.replace("%%", "%"))
 
         self._fmu = FMU2Slave(guid=self.guid, unzipDirectory=unzip, modelIdentifier=self._md.coSimulation.modelIdentifier,
                               instanceName=self.name)
@@ -116,11 +115,20 @@ class FmuSlave:
                 table[typ] = f
 
     def bind(self, input_names, output_names) -> None:
-        self._in = self._groups(input_names, "input")
-        self._out = self._groups(output_names, "output")
+        self._in = self._groups(input_names)
+        self._out = self._groups(output_names)
         self._n_out = len(output_names)
+        self._last_in = [None] * len(self._in)
+        # fast path: groups that are contiguous, ordered slices of the value list
+        self._in_slices = [self._slice(g) for g in self._in]
+        self._out_slices = [self._slice(g) for g in self._out]
 
-    def _groups(self, names, what):
+    @staticmethod
+    def _slice(g):
+        p = g.positions
+        return (p[0], p[-1] + 1) if p == list(range(p[0], p[0] + len(p))) else None
+
+    def _groups(self, names):
         by_type: dict[str, tuple[list, list]] = {}
         for i, n in enumerate(names):
             info = self._vars.get(n)
@@ -132,12 +140,16 @@ class FmuSlave:
         return [_Group(t, refs, pos) for t, (refs, pos) in by_type.items()]
 
     def set_inputs(self, values) -> None:
-        for g in self._in:
-            buf = g.buf
-            for k, i in enumerate(g.positions):
-                buf[k] = values[i]
-            st = self._setters[g.type](self._c, g.vr, g.n, buf)
+        for k, g in enumerate(self._in):
+            sl = self._in_slices[k]
+            vals = values[sl[0]:sl[1]] if sl else [values[i] for i in g.positions]
+            if vals == self._last_in[k]:
+                continue          # unchanged since the last call: nothing to tell the FMU
+            self._last_in[k] = vals
+            g.buf[:] = vals
+            st = self._setters[g.type](self._c, g.vr, g.n, g.buf)
             if st:
+                self._last_in[k] = None
                 self._fail(f"fmi2Set{g.type}", st)
 
     def step(self, t_ns: int, dt_ns: int) -> None:
@@ -146,14 +158,24 @@ class FmuSlave:
             self._fail(f"fmi2DoStep at t = {t_ns * 1e-9:.6f} s", st)
 
     def get_outputs(self) -> list:
-        out = [0] * self._n_out
-        for g in self._out:
+        if len(self._out) == 1 and self._out_slices[0] == (0, self._n_out):
+            g = self._out[0]
             st = self._getters[g.type](self._c, g.vr, g.n, g.buf)
             if st:
                 self._fail(f"fmi2Get{g.type}", st)
-            buf = g.buf
-            for k, i in enumerate(g.positions):
-                out[i] = buf[k]
+            return g.buf[:]
+        out = [0] * self._n_out
+        for k, g in enumerate(self._out):
+            st = self._getters[g.type](self._c, g.vr, g.n, g.buf)
+            if st:
+                self._fail(f"fmi2Get{g.type}", st)
+            sl = self._out_slices[k]
+            if sl:
+                out[sl[0]:sl[1]] = g.buf[:]
+            else:
+                buf = g.buf
+                for j, i in enumerate(g.positions):
+                    out[i] = buf[j]
         return out
 
     def terminate(self) -> None:

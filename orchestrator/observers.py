@@ -51,55 +51,67 @@ def status_text(word: int) -> str:
 
 
 class RowObserver(Observer):
-    """Builds the record row of each tick and hands it to its sinks (``sink(t_ns, row)``)."""
+    """Builds the record row of each tick (a tuple, columns :data:`RECORD_COLUMNS`) and hands it to
+    its sinks (``sink(t_ns, row)``)."""
 
     def __init__(self, sinks, plant: str = "plant", controller: str = "controller"):
         self.sinks = list(sinks)
         self.plant, self.controller = plant, controller
 
     def setup(self, execution):
+        from operator import itemgetter
         alg = execution.algorithm
-        self._refs = []
-        for col, (where, var) in COLUMN_SOURCES.items():
-            slave = self.plant if where.startswith("p") else self.controller
-            if where in ("p", "c"):
-                self._refs.append((where, alg.output_ref(f"{slave}.{var}")[1]))
-            else:
-                self._refs.append((where, alg.input_ref(f"{slave}.{var}")[1]))
-        self.row = np.zeros(len(RECORD_COLUMNS))
+        p, c = self.plant, self.controller
+        # one flat list per tick: plant outputs (sampled), controller outputs, plant inputs, controller inputs
+        offsets = {"p": 0, "c": len(alg.before[p]), "pi": len(alg.before[p]) + len(alg.outputs[c])}
+        offsets["ci"] = offsets["pi"] + len(alg.inputs[p])
+        idx = []
+        for where, var in COLUMN_SOURCES.values():
+            slave = p if where.startswith("p") else c
+            ref = alg.output_ref if where in ("p", "c") else alg.input_ref
+            idx.append(offsets[where] + ref(f"{slave}.{var}")[1])
+        self._get = itemgetter(*idx)
 
     def step_complete(self, t_ns, execution):
         alg = execution.algorithm
-        src = {"p": alg.before[self.plant], "c": alg.outputs[self.controller],
-               "pi": alg.inputs[self.plant], "ci": alg.inputs[self.controller]}
-        row = self.row
-        for k, (where, i) in enumerate(self._refs):
-            row[k] = src[where][i]
+        row = self._get(alg.before[self.plant] + alg.outputs[self.controller] + alg.inputs[self.plant]
+                        + alg.inputs[self.controller])
         for sink in self.sinks:
             sink(t_ns, row)
 
 
 class MemoryLog:
-    """A sink that keeps every row (preallocated, grows by doubling)."""
+    """A sink that keeps every row; ``data`` is the (n, columns) array of all of them."""
 
-    def __init__(self, capacity: int = 1024):
-        self.data = np.zeros((capacity, len(RECORD_COLUMNS)))
-        self.t_ns = np.zeros(capacity, dtype=np.int64)
-        self.n = 0
+    def __init__(self, capacity: int = 0):
+        self._rows: list = []
+        self._t: list = []
+        self._data = None
 
     def __call__(self, t_ns, row):
-        if self.n == len(self.t_ns):
-            self.data = np.concatenate([self.data, np.zeros_like(self.data)])
-            self.t_ns = np.concatenate([self.t_ns, np.zeros_like(self.t_ns)])
-        self.data[self.n] = row
-        self.t_ns[self.n] = t_ns
-        self.n += 1
+        self._rows.append(row)
+        self._t.append(t_ns)
+        self._data = None
+
+    @property
+    def n(self) -> int:
+        return len(self._rows)
+
+    @property
+    def data(self):
+        if self._data is None:
+            self._data = np.array(self._rows, dtype=float).reshape(len(self._rows), len(RECORD_COLUMNS))
+        return self._data
+
+    @property
+    def t_ns(self):
+        return np.array(self._t, dtype=np.int64)
 
     def column(self, name: str) -> np.ndarray:
-        return self.data[: self.n, RECORD_COLUMNS.index(name)]
+        return self.data[:, RECORD_COLUMNS.index(name)]
 
     def columns(self, names) -> np.ndarray:
-        return self.data[: self.n][:, [RECORD_COLUMNS.index(n) for n in names]]
+        return self.data[:, [RECORD_COLUMNS.index(n) for n in names]]
 
 
 class SessionMonitor(Observer):
@@ -113,15 +125,18 @@ class SessionMonitor(Observer):
         self.trip_text = ""
 
     def setup(self, execution):
+        from operator import itemgetter
         alg = execution.algorithm
         c = self.controller
-        self._i = [alg.output_ref(f"{c}.{v}")[1] for v in ("status", "phase", "cycle")]
+        self._get = itemgetter(*[alg.output_ref(f"{c}.{v}")[1] for v in ("status", "phase", "cycle")])
         self._last = None
         execution.log(execution.start_ns, "INFO", "session start")
 
     def step_complete(self, t_ns, execution):
-        out = execution.algorithm.outputs[self.controller]
-        status, phase, cycle = (int(out[i]) for i in self._i)
+        now = self._get(execution.algorithm.outputs[self.controller])
+        if now == self._last:
+            return
+        status, phase, cycle = (int(v) for v in now)
         last = self._last
         if last is None or phase != last[1] or cycle != last[2]:
             if phase == 3:
@@ -137,7 +152,7 @@ class SessionMonitor(Observer):
         elif status >> 2 & 1 and (last is None or not last[0] >> 2 & 1):
             execution.log(t_ns, "INFO", "session finished")
             execution.request_stop(t_ns, "session finished")
-        self._last = (status, phase, cycle)
+        self._last = now
 
     def finish(self, execution, error):
         reason = "error" if error else execution.stop_reason or "duration reached"

@@ -69,8 +69,7 @@ class SensorSampling(Transform):
         self.board = board
 
     def apply(self, values):
-        counts, codes = self.board.sample(values[:4], values[4:])
-        return counts + codes
+        return self.board.sample7(values)
 
 
 class PwmToDuty(Transform):
@@ -81,6 +80,4 @@ class PwmToDuty(Transform):
 
     def __init__(self, board: BoardIO):
         self.board = board
-
-    def apply(self, values):
-        return self.board.actuate(values)
+        self.apply = board.actuate

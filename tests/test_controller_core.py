@@ -585,7 +585,7 @@ def test_frozen_encoder_trips_stuck_check(joint):
     ({"tick_s": 0.0}, r"tick_s = 0.0 is not allowed: a value in \[1e-05, 0.1\] s"),
     ({"ramp_time": -7.5}, r"ramp_time = -7.5 is not allowed: a value in \[0.01, 3600\] s"),
     ({"counts_per_rev": 0},
-     r"counts_per_rev = 0 is not allowed: a whole number in \[1, 10000000\]"),
+     r"counts_per_rev = 0 is not allowed: a whole number in \[1, 16777216\]"),
     ({"ki_alpha": float("nan")}, r"ki_alpha = nan is not allowed"),
     ({"mode": 2}, r"mode = 2 is not allowed: a whole number in \[0, 1\]"),
     ({"enc_sign_phi": 0}, r"enc_sign_phi = 0 is not allowed: \+1 or -1"),

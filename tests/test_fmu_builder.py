@@ -208,8 +208,9 @@ class Slave:
             lambda env, inst, status, cat, msg: self.messages.append(msg.decode()))
         self._cb.allocateMemory = fmi2CallbackAllocateMemoryTYPE(lambda n, s: None)
         self._cb.freeMemory = fmi2CallbackFreeMemoryTYPE(lambda p: None)
-        from fmpy.logging import addLoggerProxy
-        addLoggerProxy(byref(self._cb))
+        # no fmpy.logging.addLoggerProxy: it keeps one process-wide logger pointer, which later
+        # fmpy default callbacks would call after this one is freed (segfault); the slave's
+        # messages are preformatted anyway
         md = fmpy.read_model_description(str(unzipped))
         self.fmu = FMU2Slave(guid=md.guid, unzipDirectory=str(unzipped),
                              modelIdentifier="KafOscillator", instanceName=name)

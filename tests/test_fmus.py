@@ -102,13 +102,18 @@ def test_controller_fmu_alone_equals_the_firmware_core(built):
     assert np.abs(res["pwm_phi"]).max() > 100
 
 
-def _slave(path, name, start=None):
+def _slave(path, name, start=None, messages=None):
+    """An fmpy FMU2Slave with our own logger callbacks (never fmpy's defaults: their logger proxy is
+    one process-wide pointer that fmpy.simulate_fmu(logger=...) elsewhere leaves dangling)."""
+    from orchestrator.fmu_slave import _callbacks
     md = read_model_description(str(path))
     vr = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
     unzip = __import__("fmpy").extract(str(path))
     s = FMU2Slave(guid=md.guid, unzipDirectory=unzip, modelIdentifier=md.coSimulation.modelIdentifier,
                   instanceName=name)
-    s.instantiate()
+    log = messages if messages is not None else []
+    s._kafsim_callbacks = _callbacks(lambda c, i, st, cat, msg: log.append(msg.decode()))
+    s.instantiate(callbacks=s._kafsim_callbacks)
     s.setupExperiment(startTime=0.0)
     s.enterInitializationMode()
     for k, v in (start or {}).items():
@@ -209,26 +214,36 @@ def test_get_set_fmu_state_restores_everything(built, mid):
     s.freeInstance()
 
 
-def test_controller_refuses_another_step_size(built, capsys):
+def test_controller_refuses_another_step_size(built):
     from fmpy.fmi1 import FMICallException
-    s, vr = _slave(built["KafController"], "c")
+    messages = []
+    s, vr = _slave(built["KafController"], "c", messages=messages)
     with pytest.raises(FMICallException):
         s.doStep(0.0, 0.002)
     s.freeInstance()
-    out = capsys.readouterr().out      # fmpy's default logger prints the FMU's message
-    assert "communication step size = 0.002 s is not allowed" in out and "tick_s = 0.001 s" in out, out
+    text = " ".join(messages)
+    assert "communication step size = 0.002 s is not allowed" in text and "tick_s = 0.001 s" in text, text
 
 
-def test_parameter_outside_range_is_an_fmi_error(built):
-    log = []
-    with pytest.raises(Exception):
-        simulate_fmu(str(built["KafPlant"]), stop_time=0.01, step_size=TICK, start_values={"substeps": 0},
-                     logger=lambda *a: log.append(str(a[-1])))
-    assert any("substeps" in m for m in log), log
-    with pytest.raises(Exception):
-        simulate_fmu(str(built["KafController"]), stop_time=0.01, step_size=TICK, start_values={"kp_theta": -1.0},
-                     logger=lambda *a: log.append(str(a[-1])))
-    assert any("kp_theta" in m for m in log), log
+@pytest.mark.parametrize("mid,name,value", [("KafPlant", "substeps", 0), ("KafController", "kp_theta", -1.0),
+                                            ("KafPlant", "duty_phi", 1.5)])
+def test_parameter_or_input_outside_range_is_an_fmi_error_naming_it(built, mid, name, value):
+    from fmpy.fmi1 import FMICallException
+    from orchestrator.fmu_slave import _callbacks
+    messages = []
+    md = read_model_description(str(built[mid]))
+    vr = {v.name: (v.valueReference, v.type) for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=__import__("fmpy").extract(str(built[mid])), modelIdentifier=mid,
+                  instanceName="x")
+    cb = _callbacks(lambda c, i, st, cat, msg: messages.append(msg.decode()))
+    s.instantiate(callbacks=cb)
+    s.setupExperiment(startTime=0.0)
+    s.enterInitializationMode()
+    with pytest.raises(FMICallException):
+        _set(s, vr, name, value)
+    s.freeInstance()
+    text = " ".join(messages)
+    assert name in text and "not allowed" in text, text
 
 
 def test_impossible_encoder_jump_trips_the_controller_fmu(built):
@@ -237,8 +252,9 @@ def test_impossible_encoder_jump_trips_the_controller_fmu(built):
     sig = np.zeros(n + 1, dtype=[("time", float), ("encoder_count_theta", np.int32)])
     sig["time"] = t
     sig["encoder_count_theta"][50:] = 400     # half a revolution in one tick
+    # the motor-model (stuck) check is off: these synthetic inputs are no physical leg
     res = simulate_fmu(str(built["KafController"]), stop_time=n * TICK, step_size=TICK, output_interval=TICK,
-                       input=sig, output=["status", "pwm_theta", "pwm_phi"])
+                       input=sig, output=["status", "pwm_theta", "pwm_phi"], start_values={"check_encoder_stuck": 0})
     tripped = (res["status"] & (1 << 3)) != 0
     assert not tripped[:50].any() and tripped[52:].all()
     assert (res["status"][-1] & (1 << 7)) and (res["status"][-1] & (1 << 16))   # encoder jump, theta

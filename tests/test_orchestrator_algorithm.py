@@ -122,17 +122,14 @@ def test_transform_on_a_connection_and_a_clean_system_passes():
     assert seen == [0.0, 2.0, 4.0]
 
 
-def test_fault_injector_installs_and_clears_modifiers_at_their_ticks():
+def test_fault_injector_installs_and_clears_modifiers_at_their_ticks(monkeypatch):
     s, p, c = loop_system()
     ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
     ex.add_manipulator(FaultInjector([Fault("encoder_jump", 0.002, "y", until_s=0.004, counts=100)],
                                      controller="controller"))
     # the generic fault targets controller.encoder_count_<joint>; point it at our mock input
-    Fault.target = lambda self, plant="plant", controller="controller": "controller.y"
-    try:
-        ex.run(6)
-    finally:
-        del Fault.target
+    monkeypatch.setattr(Fault, "target", lambda self, plant="plant", controller="controller": "controller.y")
+    ex.run(6)
     seen = [y for _, y in c.state["seen"]]
     x = [0]
     for k in range(6):                      # replay: +100 on what the controller sees in [2 ms, 4 ms)

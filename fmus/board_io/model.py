@@ -76,6 +76,13 @@ class BoardIO:
         self._codes = (ctypes.c_int32 * 3)()
         self._pwm = (ctypes.c_int32 * 3)()
         self._duty = (ctypes.c_double * 3)()
+        # sample7: one array in (angles then voltages), one out (counts then codes); views into them
+        self._in7 = (ctypes.c_double * 7)()
+        self._out7 = (ctypes.c_int32 * 7)()
+        self._sv7 = ctypes.cast(ctypes.byref(self._in7, 4 * ctypes.sizeof(ctypes.c_double)),
+                                ctypes.POINTER(ctypes.c_double))
+        self._codes7 = ctypes.cast(ctypes.byref(self._out7, 4 * ctypes.sizeof(ctypes.c_int32)),
+                                   ctypes.POINTER(ctypes.c_int32))
         self._sample = self._lib.kaf_board_io_sample
         self._actuate = self._lib.kaf_board_io_actuate
         self._pp = ctypes.byref(self.params)
@@ -86,10 +93,16 @@ class BoardIO:
         self._shaft[:] = shaft_angles
         self._sv[:] = sensor_voltages
         self._sample(self._pp, self._rp, self._shaft, self._sv, self._counts, self._codes)
-        return list(self._counts), list(self._codes)
+        return self._counts[:], self._codes[:]
+
+    def sample7(self, values):
+        """Counts[4] + codes[3] for 4 shaft angles followed by 3 sensor voltages, as one list."""
+        self._in7[:] = values
+        self._sample(self._pp, self._rp, self._in7, self._sv7, self._out7, self._codes7)
+        return self._out7[:]
 
     def actuate(self, pwm):
         """PWM duties[3] for signed PWM commands[3]."""
         self._pwm[:] = pwm
         self._actuate(self._pp, self._pwm, self._duty)
-        return list(self._duty)
+        return self._duty[:]

@@ -1,0 +1,142 @@
+"""Speed of the co-simulation: the default session through the orchestrator, with and without
+quantisation and recording, against the same FMUs stepped by a minimal hand-written loop (raw
+ctypes calls, the same quantisation C code) and by libcosimpy, all in this process.
+
+Targets (issue 4 / 5): the default 60 s session at least 50x faster than real time; the
+orchestrator's overhead over the minimal loop under 20 %; recording under 50 % extra.
+Usage: python benchmarks/bench_cosim.py [--seconds 60] [--json FILE]
+"""
+
+from __future__ import annotations
+
+import argparse
+import ctypes
+import json
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+from fmus.rig import build_all
+from orchestrator.scenario import load_scenario
+from orchestrator.session import run_session
+from orchestrator.transforms import QuantisationConfig
+
+J4 = ("theta", "phi", "alpha", "psi")
+J3 = ("theta", "phi", "alpha")
+
+
+def orchestrator_run(seconds, quantised=True, record=False):
+    sc = load_scenario("paper-sim")
+    if not quantised:
+        sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False))
+    rec = None
+    if record:
+        from orchestrator.recording_glue import open_recorder
+        rec, _ = open_recorder(Path(tempfile.mkdtemp()) / "bench.mcap", sc)
+    t0 = time.perf_counter()
+    res = run_session(sc, duration_s=seconds, recorder=rec)
+    if rec:
+        rec.close()
+    wall = time.perf_counter() - t0
+    assert res.error is None, res.error
+    return res.steps, wall
+
+
+def minimal_loop(fmus, seconds):
+    """The least a master can do: two FMUs, raw ctypes calls, quantisation in between."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+    from fmus.board_io.model import BoardIO
+    from orchestrator.session import controller_parameters
+    board = BoardIO()
+    slaves = {}
+    for name in ("KafPlant", "KafController"):
+        md = read_model_description(str(fmus[name]))
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(str(fmus[name])), modelIdentifier=name, instanceName=name)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        if name == "KafController":
+            for k, v in controller_parameters(load_scenario("paper-sim")).items():
+                (s.setReal if isinstance(v, float) else s.setInteger)([vr[k]], [v])
+        s.exitInitializationMode()
+        slaves[name] = (s, vr)
+    (p, pvr), (c, cvr) = slaves["KafPlant"], slaves["KafController"]
+    U, D, I = ctypes.c_uint32, ctypes.c_double, ctypes.c_int32
+    p_out = (U * 7)(*[pvr[f"encoder_shaft_{j}"] for j in J4] + [pvr[f"sensor_voltage_{j}"] for j in J3])
+    p_in = (U * 3)(*[pvr[f"duty_{j}"] for j in J3])
+    c_in = (U * 7)(*[cvr[f"encoder_count_{j}"] for j in J4] + [cvr[f"adc_code_{j}"] for j in J3])
+    c_out = (U * 3)(*[cvr[f"pwm_{j}"] for j in J3])
+    y, duty, counts, pwm = (D * 7)(), (D * 3)(), (I * 7)(), (I * 3)()
+    pc, cc = p.component, c.component
+    pl, cl = p.dll, c.dll
+    n = int(round(seconds * 1000))
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k * 1e-3
+        pl.fmi2GetReal(pc, p_out, 7, y)
+        cnt, codes = board.sample(y[:4], y[4:])
+        counts[:] = cnt + codes
+        cl.fmi2SetInteger(cc, c_in, 7, counts)
+        cl.fmi2DoStep(cc, D(t), D(1e-3), 1)
+        cl.fmi2GetInteger(cc, c_out, 3, pwm)
+        duty[:] = board.actuate(pwm)
+        pl.fmi2SetReal(pc, p_in, 3, duty)
+        pl.fmi2DoStep(pc, D(t), D(1e-3), 1)
+    wall = time.perf_counter() - t0
+    for s, _ in slaves.values():
+        s.terminate()
+        s.freeInstance()
+    return n, wall
+
+
+def libcosim_run(fmus, seconds):
+    from libcosimpy.CosimExecution import CosimExecution
+    from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+    log_output_level(CosimLogLevel.ERROR)
+    ex = CosimExecution.from_ssp_file(str(fmus["KafRig"]), step_size=1_000_000)
+    t0 = time.perf_counter()
+    assert ex.simulate_until(target_time=int(seconds * 1e9))
+    return int(seconds * 1000), time.perf_counter() - t0
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--json")
+    args = ap.parse_args(argv)
+    warnings.simplefilter("ignore")
+    fmus = build_all()
+    orchestrator_run(2.0)   # warm-up (imports, builds)
+    rows = {}
+    rows["orchestrator, quantised"] = orchestrator_run(args.seconds)
+    rows["orchestrator, ideal"] = orchestrator_run(args.seconds, quantised=False)
+    rows["orchestrator, quantised + MCAP recording"] = orchestrator_run(args.seconds, record=True)
+    rows["minimal fmpy/ctypes loop (2 FMUs)"] = minimal_loop(fmus, args.seconds)
+    rows["libcosimpy, KafRig.ssp (3 FMUs)"] = libcosim_run(fmus, args.seconds)
+    print(f"{'run':45s} {'steps':>7s} {'wall s':>8s} {'steps/s':>9s} {'x real time':>12s}")
+    out = {}
+    for name, (steps, wall) in rows.items():
+        rtf = steps * 1e-3 / wall
+        out[name] = {"steps": steps, "wall_s": wall, "steps_per_s": steps / wall, "realtime_factor": rtf}
+        print(f"{name:45s} {steps:7d} {wall:8.3f} {steps / wall:9.0f} {rtf:12.1f}")
+    base = out["minimal fmpy/ctypes loop (2 FMUs)"]["wall_s"] / out["minimal fmpy/ctypes loop (2 FMUs)"]["steps"]
+    orch = out["orchestrator, quantised"]["wall_s"] / out["orchestrator, quantised"]["steps"]
+    rec = out["orchestrator, quantised + MCAP recording"]["wall_s"] / out["orchestrator, quantised + MCAP recording"]["steps"]
+    ratios = {"orchestrator_overhead_over_minimal": orch / base - 1.0,
+              "recording_extra": rec / orch - 1.0,
+              "libcosim_over_orchestrator": (out["libcosimpy, KafRig.ssp (3 FMUs)"]["wall_s"]
+                                             / out["libcosimpy, KafRig.ssp (3 FMUs)"]["steps"]) / orch}
+    print(f"orchestrator overhead over the minimal loop: {100 * ratios['orchestrator_overhead_over_minimal']:+.0f} % "
+          f"(target < 20 %)")
+    print(f"recording costs: {100 * ratios['recording_extra']:+.0f} % (target < 50 %)")
+    print(f"libcosimpy time per step / orchestrator's: {ratios['libcosim_over_orchestrator']:.2f}")
+    print(f"default session real-time factor: {out['orchestrator, quantised']['realtime_factor']:.1f} (target >= 50)")
+    if args.json:
+        Path(args.json).write_text(json.dumps({"runs": out, "ratios": ratios}, indent=2))
+
+
+if __name__ == "__main__":
+    main()

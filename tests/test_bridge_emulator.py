@@ -1,0 +1,357 @@
+"""The bridge end to end: SerialControllerSlave <-> pty <-> the emulated board (the firmware's
+C core and protocol built for the host), in closed loop with a small DC-motor plant.
+
+Nothing here asserts timing (the machine is shared): only logic, bookkeeping and bit identity.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import threading
+import time
+
+import numpy as np
+import pytest
+
+from hw_bridge import protocol as P
+from hw_bridge.emulator import build_emulator, start_emulator
+from hw_bridge.firmware import controller_params as cp
+from hw_bridge.firmware.core_binding import STATUS, ControllerCore, status_names
+from hw_bridge.serial_slave import INPUTS, OUTPUTS, BoardError, SerialControllerSlave, query_hello
+from hw_bridge.testing import CorruptingRelay, DcMotorPlant
+from hw_bridge.transport import LinkLost, SerialTransport
+from orchestrator.errors import InputError
+from orchestrator.slave import Slave, SlaveError
+
+from .cli_helpers import assert_clean_input_error, kafsim
+
+DT = 1_000_000  # 1 ms tick, ns
+#: a short session with every phase and two cycles: finished at tick 1600
+SHORT = {"n_cycles": 2, "ramp_time": 0.3, "dwell_time": 0.05, "rom_scale_start": 0.2}
+IN_NAMES = [n for n, _ in INPUTS]
+OUT_NAMES = [n for n, _ in OUTPUTS]
+
+
+@pytest.fixture
+def emu():
+    with start_emulator() as e:
+        yield e
+
+
+def expected(out: dict) -> tuple:
+    """The controller FMU's outputs from the in-process core, as they travel (float32)."""
+    return (tuple(out["pwm"]), np.array(out["ref"] + out["torque_est"], np.float32).tobytes(),
+            out["status"], out["phase"], out["cycle"])
+
+
+def received(values: list) -> tuple:
+    return (tuple(values[:3]), np.array(values[3:10], np.float32).tobytes(), *values[10:])
+
+
+def make_slave(port, params=None, start_tick=0, **kw) -> SerialControllerSlave:
+    s = SerialControllerSlave("controller", port, **kw)
+    s.setup(start_tick * DT, params or {})
+    s.bind(IN_NAMES, OUT_NAMES)
+    return s
+
+
+def lockstep(slave, params, n, start_tick=0, repeat_at=(), loop=None):
+    """Drive the slave and an in-process core with the same sensor values from the plant (fed
+    by the slave's PWM); assert bit-identical outputs at every tick. Returns the last outputs.
+    ``loop`` (a dict) keeps the core and the plant for a later call that goes on."""
+    loop = {} if loop is None else loop
+    core = loop.setdefault("core", ControllerCore(params))
+    plant = loop.setdefault("plant", DcMotorPlant(params))
+    got = None
+    for k in range(n):
+        counts, codes = plant.sensors()
+        slave.set_inputs(counts + codes)
+        t = (start_tick + k) * DT
+        slave.step(t, DT)
+        if k in repeat_at:  # the PC sends the same tick again: the board must not step twice
+            slave.step(t, DT)
+        got = slave.get_outputs()
+        out = core.step(counts, codes)
+        assert received(got) == expected(out), f"tick {start_tick + k}"
+        plant.advance(got[:3], 1e-3)
+    return dict(zip(OUT_NAMES, got))
+
+
+# ---------------------------------------------------------------------------------------------
+def test_slave_has_the_controller_fmus_variables():
+    from fmus.controller.fmu import INPUTS as FMU_INPUTS, OUTPUTS as FMU_OUTPUTS, variables
+
+    s = SerialControllerSlave("controller", "/dev/null")
+    assert isinstance(s, Slave)
+    assert list(INPUTS) == list(FMU_INPUTS) and list(OUTPUTS) == list(FMU_OUTPUTS)
+    ours = {n: (v.type, v.causality) for n, v in s.variables().items()}
+    fmu = {v.name: (v.type, v.causality) for v in variables()}
+    assert ours == fmu
+    assert IN_NAMES == ["encoder_count_theta", "encoder_count_phi", "encoder_count_alpha",
+                        "encoder_count_psi", "adc_code_theta", "adc_code_phi", "adc_code_alpha"]
+    assert OUT_NAMES == ["pwm_theta", "pwm_phi", "pwm_alpha", "ref_theta", "ref_phi", "ref_alpha",
+                         "ref_psi", "torque_est_theta", "torque_est_phi", "torque_est_alpha",
+                         "status", "phase", "cycle"]
+
+
+@pytest.mark.integration
+def test_whole_default_session_is_bit_identical_to_the_in_process_core(emu):
+    """66.4 s of the default cpm session (3 cycles, 66 400 ticks), lockstep over the pty."""
+    n = 66_400
+    s = make_slave(emu.port)
+    try:
+        assert s.hello.name == "kafsim-emulator" and s.hello.layout_hash == P.layout_hash()
+        last = lockstep(s, {}, n)
+    finally:
+        s.terminate()
+    assert last["status"] == STATUS["FINISHED"], status_names(last["status"])
+    assert (last["phase"], last["cycle"]) == (3, 3)
+    assert s.ticks == n
+    assert s.board_stats.steps == n and s.board_stats.last_tick == n - 1
+    assert s.board_stats.repeats == s.replayed_frames  # only retries (if any) are replays
+    print(f"\nwhole session: {n} ticks, {s.retried_frames} retried frames, {s.bad_frames} bad frames")
+
+
+def test_a_repeated_tick_is_answered_from_the_cache(emu):
+    repeats = (0, 151, 152, 800, 1599)
+    s = make_slave(emu.port, SHORT, start_tick=10_000)
+    try:
+        last = lockstep(s, SHORT, 1650, start_tick=10_000, repeat_at=repeats)
+    finally:
+        s.terminate()
+    assert s.replayed_frames == len(repeats) and s.ticks == 1650 + len(repeats)
+    assert s.board_stats == P.BoardStats(last_tick=10_000 + 1649, steps=1650, repeats=len(repeats),
+                                         bad_frames=0, watchdog_trips=0, late_ticks=0)
+    assert last["status"] == STATUS["FINISHED"] and last["cycle"] == SHORT["n_cycles"]
+
+
+@pytest.mark.integration
+def test_session_survives_corrupted_bytes_and_garbage_bursts(emu):
+    """1 % of the bytes corrupted both ways plus garbage bursts: the session completes, bit
+    identical to the in-process core (so no tick was stepped twice or skipped)."""
+    with CorruptingRelay(emu.port, seed=6, byte_error=0.01, burst_rate=0.02) as relay:
+        s = make_slave(relay.port, SHORT, timeout_s=0.003, retries=100)
+        try:
+            last = lockstep(s, SHORT, 1650)
+        finally:
+            s.terminate()
+    assert last["status"] == STATUS["FINISHED"]
+    assert s.retried_frames > 100 and s.bad_frames > 100
+    st = relay.stats
+    assert st.corrupted["to_board"] > 100 and st.corrupted["to_pc"] > 100
+    assert st.bursts["to_board"] > 5 and st.bursts["to_pc"] > 5
+    # the board stepped each tick exactly once; STOP_ACK may itself have been lost
+    h = query_hello(emu.port)
+    assert h.stats.steps == 1650 and h.stats.last_tick == 1649
+    assert h.stats.bad_frames > 100 and h.stats.repeats > 0
+    print(f"\ncorrupting relay: {s.retried_frames} retried frames, {s.bad_frames} bad frames at the "
+          f"PC, {h.stats.bad_frames} at the board, {s.stale_frames} stale replies; {st}")
+
+
+def test_killing_the_board_raises_slave_error_within_100_ms(emu):
+    s = make_slave(emu.port, SHORT)
+    lockstep(s, SHORT, 50)
+    t_kill = time.monotonic()
+    emu.kill()  # between two steps
+    with pytest.raises(SlaveError, match=r"SENSORS tick 50 .*lost the link.*silent for \d+ ms") as exc:
+        s.set_inputs([0, 0, 0, 0, 2069, 2069, 2069])
+        s.step(50 * DT, DT)
+    assert time.monotonic() - t_kill < 0.1
+    assert str(exc.value).startswith("controller: SENSORS tick 50 (t = 0.050000 s): lost the link")
+    with pytest.raises(SlaveError, match="step before setup"):
+        s.step(51 * DT, DT)
+    s.terminate()  # never raises, also with the board gone
+    s.terminate()
+    assert any("link lost" in text for _, text in s.events)
+
+
+def test_killing_the_board_during_a_step_raises_within_100_ms():
+    with start_emulator() as emu:
+        s = make_slave(emu.port, SHORT)  # default timeout 20 ms x 6 attempts = 120 ms
+        lockstep(s, SHORT, 20)
+        os.kill(emu.process.pid, signal.SIGSTOP)  # the board hangs: step() waits, retrying
+        killed = []
+
+        def kill_later():
+            time.sleep(0.03)
+            killed.append(time.monotonic())
+            emu.kill()
+
+        killer = threading.Thread(target=kill_later)
+        killer.start()
+        with pytest.raises(SlaveError, match="SENSORS tick 20 .*lost the link"):
+            s.step(20 * DT, DT)
+        t_raised = time.monotonic()
+        killer.join()
+        assert 0 <= t_raised - killed[0] < 0.1
+        assert s.retried_frames >= 1  # it was retrying the hung board when the kill came
+        s.terminate()
+
+
+def test_a_silent_board_gives_up_after_the_retries(emu):
+    s = make_slave(emu.port, SHORT, timeout_s=0.01, retries=3)
+    lockstep(s, SHORT, 20)
+    os.kill(emu.process.pid, signal.SIGSTOP)
+    try:
+        t0 = time.monotonic()
+        with pytest.raises(SlaveError, match=r"SENSORS tick 20 .*no reply .* after 4 attempts .*"
+                                             r"silent for \d+ ms"):
+            s.step(20 * DT, DT)
+        assert time.monotonic() - t0 >= 0.04
+        assert s.retried_frames == 3
+    finally:
+        os.kill(emu.process.pid, signal.SIGCONT)
+        s.terminate()
+
+
+def test_the_emulators_watchdog_zeroes_pwm_after_the_stated_silence(emu):
+    params = {"n_cycles": 1}
+    s = make_slave(emu.port, params, watchdog_ms=30)
+    try:
+        assert s.start_ack.watchdog_ms == 30
+        loop = {}
+        last = lockstep(s, params, 200, loop=loop)
+        pwm = [last["pwm_theta"], last["pwm_phi"], last["pwm_alpha"]]
+        assert any(pwm)
+        h0 = s.board_status()  # HELLO does not feed the watchdog (only SENSORS do)
+        if h0.stats.watchdog_trips == 0:  # (unless this machine stalled for 30 ms already)
+            assert h0.pwm_applied == tuple(pwm)
+        line = emu.wait_for_stderr("kaf_emulator: watchdog:", timeout=2.0)  # the PC is silent from here on
+        assert line == (f"kaf_emulator: watchdog: no SENSORS for 30 ms after tick 199: PWM zeroed "
+                        f"(was {pwm[0]} {pwm[1]} {pwm[2]})")
+        h = s.board_status()
+        assert h.pwm_applied == (0, 0, 0) and h.stats.watchdog_trips == 1 and h.state == P.State.RUNNING
+        assert s.watchdog_events == 0
+        lockstep(s, params, 5, start_tick=200, loop=loop)  # the next ACTUATE reports it; goes on
+        assert s.watchdog_events == 1
+        assert any("watchdog" in text for _, text in s.events)
+    finally:
+        s.terminate()
+    assert s.board_stats.watchdog_trips == 1
+
+
+def test_parameters_and_step_size_are_checked(emu):
+    with pytest.raises(InputError, match="kp_thet"):
+        SerialControllerSlave("controller", emu.port).setup(0, {"kp_thet": 1.0})
+    with pytest.raises(BoardError, match=r"START.*kp_theta = -1 is not allowed") as exc:
+        SerialControllerSlave("controller", emu.port).setup(0, {"kp_theta": -1.0})
+    assert exc.value.error.code == P.ErrorCode.PARAM_INIT
+    s = make_slave(emu.port, {"tick_s": 0.002, "mode": "sine", "n_cycles": 1, "adc_code_phi": 2070})
+    assert s._inputs[5] == 2070  # inputs' start values are accepted, as by the FMU adapter
+    try:
+        with pytest.raises(SlaveError, match="communication step size = 0.001 s is not allowed"):
+            s.step(0, DT)
+        s.step(0, 2 * DT)
+        s.step(2 * DT, 2 * DT)
+        with pytest.raises(SlaveError, match="not an integer"):
+            s.set_inputs([0.5] * 7)
+        s.set_inputs([np.int64(1), 2.0, 3, 4, 2069, 2069, 2069])
+    finally:
+        s.terminate()
+    with pytest.raises(SlaveError, match="tick 3 after tick 1"):  # the board refuses a gap
+        s2 = make_slave(emu.port, {"n_cycles": 1})
+        try:
+            s2.step(0, DT)
+            s2.step(DT, DT)
+            s2.step(3 * DT, DT)
+        finally:
+            s2.terminate()
+
+
+def test_a_pc_built_from_another_table_is_refused(emu, monkeypatch):
+    monkeypatch.setattr(P, "layout_hash", lambda params=cp.PARAMS: 0x12345678)
+    with pytest.raises(SlaveError, match=r"different protocol or parameter table: layout hash "
+                                         r"0x[0-9a-f]{8} \(board, \d+ parameters.*!= 0x12345678"):
+        SerialControllerSlave("controller", emu.port).setup(0, {})
+
+
+def test_a_session_left_running_by_a_dead_pc_is_stopped_first(emu):
+    s1 = make_slave(emu.port, SHORT)
+    lockstep(s1, SHORT, 10)
+    s1._transport.close()  # the PC dies without STOP
+    s1._transport = None
+    s2 = make_slave(emu.port, SHORT)
+    try:
+        assert s2.hello.state == P.State.RUNNING
+        assert any("still running" in text for _, text in s2.events)
+        lockstep(s2, SHORT, 10)
+    finally:
+        s2.terminate()
+    assert s2.board_stats.steps == 10
+
+
+def test_paced_mode_runs_at_the_tick_rate(emu):
+    """Logic only: one exchange per tick, deadlines counted (never asserted: shared machine)."""
+    s = make_slave(emu.port, SHORT, paced=True)
+    t0 = time.monotonic()
+    try:
+        lockstep(s, SHORT, 300)
+    finally:
+        s.terminate()
+    assert time.monotonic() - t0 >= 0.299  # 300 ticks of 1 ms, paced from the first
+    assert 0 <= s.missed_deadlines <= 300 and s.ticks == 300
+    assert s.hello is not None and s.board_stats.steps == 300
+    assert s.board_stats.late_ticks == s.late_ticks
+    print(f"\npaced: {s.missed_deadlines} of 300 deadlines missed, {s.late_ticks} late at the board")
+
+
+def test_emulator_helper_and_transport(emu):
+    assert emu.alive and emu.port.startswith("/dev/")
+    assert build_emulator() == build_emulator()  # cached
+    with SerialTransport(emu.port) as tr:
+        tr.send(P.encode_frame(P.Hello(seq=5, layout_hash=0).pack()))
+        dec, msgs, deadline = P.FrameDecoder(), [], time.monotonic() + 2
+        while not msgs and time.monotonic() < deadline:
+            msgs = dec.feed(tr.read(deadline))
+        assert P.decode_message(msgs[0]).seq == 5
+        assert tr.read(time.monotonic() + 0.01) == b""  # nothing more: a timeout, not an error
+    emu.kill()
+    assert not emu.alive
+    with pytest.raises(SlaveError, match="cannot open serial port /nonexistent"):
+        SerialControllerSlave("controller", "/nonexistent/tty").setup(0, {})
+
+
+def test_transport_over_a_pyserial_url():
+    with SerialTransport("loop://") as tr:
+        tr.send(b"\x00abc\x00")
+        assert tr.read(time.monotonic() + 1.0) == b"\x00abc\x00"
+        assert tr.read(time.monotonic() + 0.005) == b""
+    tr.close()
+    with pytest.raises(LinkLost):
+        tr.send(b"x")
+
+
+# ---------------------------------------------------------------------------------------------
+# kafsim device
+def test_cli_device_hello_and_ports(emu):
+    proc = kafsim("device", "hello", emu.port)
+    assert proc.returncode == 0, proc.stderr
+    assert "kafsim-emulator 0.1.0 (protocol 1)" in proc.stdout
+    assert f"{P.layout_hash():#010x} (matches this kafsim)" in proc.stdout
+    assert "tick:         none" in proc.stdout and "state:        ready" in proc.stdout
+    proc = kafsim("device", "ports")
+    assert proc.returncode == 0 and proc.stdout.strip()
+    proc = kafsim("device", "hello", "/nonexistent/tty")
+    assert proc.returncode == 1 and "cannot open serial port /nonexistent/tty" in proc.stderr
+    assert len(proc.stderr.strip().splitlines()) == 1 and "Traceback" not in proc.stderr
+    assert_clean_input_error(kafsim("device", "hello", emu.port, "--timeout", "-1"), "--timeout")
+    assert_clean_input_error(kafsim("device", "emulate", "--baud", "12345"), "--baud")
+
+
+def test_cli_device_emulate_serves_until_ctrl_c():
+    proc = subprocess.Popen([sys.executable, "-m", "orchestrator.cli", "device", "emulate"],
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            cwd=os.path.dirname(os.path.dirname(__file__)))
+    try:
+        port = proc.stdout.readline().strip()
+        assert port.startswith("/dev/")
+        h = query_hello(port)
+        assert h.name == "kafsim-emulator" and h.layout_hash == P.layout_hash()
+    finally:
+        proc.send_signal(signal.SIGINT)
+        out, err = proc.communicate(timeout=10)
+    assert proc.returncode == 0, err
+    assert "exiting on a signal" in err
