@@ -1,0 +1,133 @@
+"""Speed of the hardware bridge through a pty (the emulated board) or a real board.
+
+1. Round-trip latency of one SENSORS -> ACTUATE exchange: the raw frames through the transport
+   (``raw``), and a whole ``SerialControllerSlave.step`` (``step``: encoding, the exchange and
+   decoding); median, p99 and max.
+2. Ticks per second in lockstep: the slave in closed loop with the DC-motor plant, as fast as
+   the link allows.
+3. Paced 1 kHz mode: the share of ticks whose reply missed its 1 ms deadline (tick k is sent at
+   t0 + k ms and must be answered before t0 + (k+1) ms; a stall of D ms makes about D ticks
+   late while the loop catches up), the ticks the board saw late (more than 1.5 ms after the
+   previous one), and when the replies arrived after their tick's start.
+
+Prints its figures; asserts nothing (timing on a shared machine is not a test).
+
+Usage::
+
+    .venv/bin/python benchmarks/bench_bridge.py [--ticks 20000] [--paced-seconds 5] [--port PORT]
+
+Without ``--port`` it starts the emulated board; with it, it measures that board (e.g. an
+Arduino Due on /dev/ttyACM0: unpower the motor drivers first).
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import platform
+import sys
+import time
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+from hw_bridge import protocol as P  # noqa: E402
+from hw_bridge.emulator import start_emulator  # noqa: E402
+from hw_bridge.serial_slave import INPUTS, OUTPUTS, SerialControllerSlave  # noqa: E402
+from hw_bridge.testing import DcMotorPlant  # noqa: E402
+
+__all__ = ["raw_round_trips", "lockstep", "paced", "main"]
+
+DT = 1_000_000
+#: a long session (stays in its ramps and dwells for any benchmark length)
+PARAMS = {"n_cycles": 1000}
+
+
+def _pct(x: np.ndarray) -> str:
+    return (f"median {np.median(x) * 1e6:7.1f} us   p99 {np.percentile(x, 99) * 1e6:7.1f} us   "
+            f"max {x.max() * 1e6:8.1f} us")
+
+
+def raw_round_trips(port: str, n: int) -> np.ndarray:
+    """Seconds per SENSORS -> ACTUATE exchange, frames built beforehand."""
+    s = SerialControllerSlave("bench", port)
+    s.setup(0, PARAMS)
+    tr, dec = s._transport, P.FrameDecoder()
+    frames = [P.encode_frame(P.Sensors(seq=k % 256, tick=k, enc=(0, 0, 0, 0), adc=(2069,) * 3).pack())
+              for k in range(n)]
+    out = np.empty(n)
+    try:
+        for k, frame in enumerate(frames):
+            t0 = time.perf_counter()
+            tr.send(frame)
+            got = []
+            deadline = time.monotonic() + 1.0
+            while not got:
+                got = dec.feed(tr.read(deadline))
+            out[k] = time.perf_counter() - t0
+    finally:
+        s.terminate()
+    return out
+
+
+def lockstep(port: str, n: int, paced_mode: bool = False):
+    """(seconds per step, wall time, slave) for n closed-loop ticks."""
+    s = SerialControllerSlave("bench", port, paced=paced_mode)
+    s.setup(0, PARAMS)
+    s.bind([m for m, _ in INPUTS], [m for m, _ in OUTPUTS])
+    plant = DcMotorPlant(PARAMS)
+    steps = np.empty(n)
+    t_start = time.perf_counter()
+    try:
+        for k in range(n):
+            counts, codes = plant.sensors()
+            s.set_inputs(counts + codes)
+            t0 = time.perf_counter()
+            s.step(k * DT, DT)
+            if paced_mode:  # completion relative to the tick's scheduled start
+                steps[k] = time.monotonic() - (s._t0 + k * DT * 1e-9)
+            else:
+                steps[k] = time.perf_counter() - t0
+            plant.advance(s.get_outputs()[:3], 1e-3)
+    finally:
+        wall = time.perf_counter() - t_start
+        s.terminate()
+    return steps, wall, s
+
+
+def paced(port: str, seconds: float):
+    return lockstep(port, int(seconds * 1000), paced_mode=True)
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--ticks", type=int, default=20000, help="lockstep ticks (default 20000)")
+    ap.add_argument("--paced-seconds", type=float, default=5.0, help="paced run length (default 5 s)")
+    ap.add_argument("--port", help="a real board's port (default: start the emulated board)")
+    args = ap.parse_args(argv)
+    print(f"bench_bridge: {platform.python_implementation()} {platform.python_version()}, "
+          f"{os.cpu_count()} CPUs, {'board on ' + args.port if args.port else 'emulated board (pty)'}")
+    emu = None if args.port else start_emulator()
+    port = args.port or emu.port
+    try:
+        steps, wall, s = lockstep(port, args.ticks)
+        raw = raw_round_trips(port, min(args.ticks, 10000))
+        print(f"round trip, raw frames ({len(raw)}):      {_pct(raw)}")
+        print(f"round trip, slave.step ({len(steps)}):    {_pct(steps)}")
+        print(f"lockstep with the plant:  {args.ticks / wall:8.0f} ticks/s  "
+              f"({args.ticks} ticks in {wall:.2f} s; {s.retried_frames} retried frames)")
+        steps, wall, s = paced(port, args.paced_seconds)
+        n = len(steps)
+        print(f"paced 1 kHz ({n} ticks, {wall:.2f} s): {s.missed_deadlines} missed deadlines "
+              f"({100 * s.missed_deadlines / n:.2f} %), {s.late_ticks} ticks late at the board "
+              f"({100 * s.late_ticks / n:.2f} %)")
+        print(f"  reply after the tick's start: {_pct(steps)}")
+    finally:
+        if emu:
+            emu.stop()
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

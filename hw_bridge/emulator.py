@@ -1,0 +1,168 @@
+"""The emulated board: the firmware's C core and protocol compiled for the host, behind a pty.
+
+:func:`build_emulator` compiles ``firmware/host/kaf_emulator.c`` with ``core/kaf_proto.c`` and
+``core/kaf_ctrl.c`` (the very sources of the Due sketch) once, cached by content hash like
+:mod:`fmus.native`, with the same flags as the ctypes build of the core, so the emulator and
+:class:`~hw_bridge.firmware.core_binding.ControllerCore` compute bit-identical outputs.
+:func:`start_emulator` runs it and returns an :class:`Emulator` whose ``port`` is the pty path
+to give to :class:`~hw_bridge.serial_slave.SerialControllerSlave` (or to pyserial).
+
+Example
+-------
+>>> with start_emulator() as emu:                                # doctest: +SKIP
+...     slave = SerialControllerSlave("controller", emu.port)
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import select
+import signal
+import subprocess
+import sys
+import tempfile
+import threading
+import time
+from pathlib import Path
+
+from fmus.native import BUILD_DIR, CFLAGS, NativeBuildError, _compiler
+from orchestrator.errors import KafsimError
+
+__all__ = ["HOST_DIR", "CORE_DIR", "SOURCES", "EmulatorError", "build_emulator", "Emulator",
+           "start_emulator"]
+
+FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
+HOST_DIR = FIRMWARE_DIR / "host"
+CORE_DIR = FIRMWARE_DIR / "core"
+SOURCES = [HOST_DIR / "kaf_emulator.c", CORE_DIR / "kaf_proto.c", CORE_DIR / "kaf_ctrl.c"]
+
+
+class EmulatorError(KafsimError):
+    """The emulator could not be built or started."""
+
+
+def build_emulator(out_dir: Path | None = None) -> Path:
+    """Compile the emulator (if its sources changed) and return the executable's path."""
+    out_dir = Path(out_dir or BUILD_DIR / "native")
+    flags = [f for f in CFLAGS if f != "-fPIC"] + [f"-I{CORE_DIR}"]
+    h = hashlib.sha256(" ".join(flags).encode())
+    for p in SOURCES + sorted(CORE_DIR.glob("*.h")):
+        h.update(p.name.encode())
+        h.update(p.read_bytes())
+    exe = out_dir / f"kaf_emulator-{h.hexdigest()[:16]}"
+    if exe.exists():
+        return exe
+    out_dir.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(prefix=".kaf_emulator-", dir=out_dir)
+    os.close(fd)
+    cmd = [_compiler(), *flags, "-o", tmp, *map(str, SOURCES), "-lm"]
+    proc = subprocess.run(cmd, capture_output=True, text=True)
+    if proc.returncode != 0:
+        os.unlink(tmp)
+        raise NativeBuildError(f"compiling the emulator failed:\n{' '.join(cmd)}\n{proc.stderr}")
+    os.chmod(tmp, 0o755)
+    os.replace(tmp, exe)  # atomic: a concurrent builder never runs a half-written file
+    return exe
+
+
+class Emulator:
+    """A running emulated board. ``port``: the pty path; ``process``: the Popen.
+
+    Its stderr lines (watchdog events, the exit summary) are collected in :attr:`stderr_lines`
+    (and echoed to our stderr if ``echo_stderr``). Use it as a context manager; leaving the
+    block stops it (SIGTERM, then SIGKILL).
+    """
+
+    def __init__(self, process: subprocess.Popen, port: str, echo_stderr: bool = False):
+        self.process = process
+        self.port = port
+        self.stderr_lines: list[str] = []
+        self._echo = echo_stderr
+        self._lock = threading.Condition()
+        self._reader = threading.Thread(target=self._read_stderr, daemon=True)
+        self._reader.start()
+
+    def _read_stderr(self):
+        for line in self.process.stderr:
+            line = line.rstrip("\n")
+            with self._lock:
+                self.stderr_lines.append(line)
+                self._lock.notify_all()
+            if self._echo:
+                print(line, file=sys.stderr, flush=True)
+
+    def wait_for_stderr(self, text: str, timeout: float = 2.0) -> str | None:
+        """The first stderr line containing ``text``, waiting up to ``timeout`` s (else None)."""
+        deadline = time.monotonic() + timeout
+        with self._lock:
+            while True:
+                for line in self.stderr_lines:
+                    if text in line:
+                        return line
+                left = deadline - time.monotonic()
+                if left <= 0:
+                    return None
+                self._lock.wait(left)
+
+    @property
+    def alive(self) -> bool:
+        return self.process.poll() is None
+
+    def kill(self) -> None:
+        """SIGKILL, as if the board lost power; waits for the process to be gone."""
+        if self.alive:
+            self.process.kill()
+        self.process.wait()
+
+    def stop(self, timeout: float = 2.0) -> int:
+        """SIGTERM (the emulator lingers briefly, prints its summary and exits); returns its status."""
+        if self.alive:
+            self.process.send_signal(signal.SIGTERM)
+            try:
+                self.process.wait(timeout)
+            except subprocess.TimeoutExpired:
+                self.process.kill()
+                self.process.wait()
+        self._reader.join(1.0)
+        for f in (self.process.stdin, self.process.stdout):
+            if f:
+                f.close()
+        return self.process.returncode
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.stop()
+
+
+def start_emulator(*, baud: int | None = None, watchdog_ms: int | None = None,
+                   name: str | None = None, exit_on_stop: bool = False,
+                   echo_stderr: bool = False, timeout: float = 10.0) -> Emulator:
+    """Build (if needed) and start the emulator; return once it has printed its pty path.
+
+    The emulator watches its stdin (a pipe held by this process), so it exits by itself if
+    this process dies. ``watchdog_ms`` sets its default watchdog (START may override it).
+    """
+    exe = build_emulator()
+    cmd = [str(exe), "--watch-stdin"]
+    if baud is not None:
+        cmd += ["--baud", str(int(baud))]
+    if watchdog_ms is not None:
+        cmd += ["--watchdog-ms", str(int(watchdog_ms))]
+    if name is not None:
+        cmd += ["--name", name]
+    if exit_on_stop:
+        cmd.append("--exit-on-stop")
+    proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
+                            stderr=subprocess.PIPE, text=True, bufsize=1)
+    ready, _, _ = select.select([proc.stdout], [], [], timeout)
+    line = proc.stdout.readline().strip() if ready else ""
+    if not line:
+        proc.kill()
+        err = proc.stderr.read() if proc.stderr else ""
+        proc.wait()
+        raise EmulatorError(f"the emulator did not print its pty path within {timeout} s "
+                            f"(exit status {proc.returncode}): {err.strip()}")
+    return Emulator(proc, line, echo_stderr)

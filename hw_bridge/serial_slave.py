@@ -1,0 +1,426 @@
+"""The controller board as a co-simulation slave, over the serial protocol.
+
+:class:`SerialControllerSlave` implements :class:`orchestrator.slave.Slave` with exactly the
+variables of the controller FMU (``fmus/controller/fmu.py``): the same inputs (encoder counts,
+ADC codes), outputs (PWM, references, torque estimates, status, phase, cycle) and parameters
+(the controller parameter table), so the orchestrator swaps the FMU for the real board (or the
+emulated one) with no special case.
+
+Session (docs/protocol.md): ``setup`` opens the port, sends HELLO and checks the board's layout
+hash, sends the full parameter set in CONFIG frames and START. Each ``step(t_ns, dt_ns)`` sends
+SENSORS for tick ``t_ns // dt_ns`` and waits for the ACTUATE of that tick, resending the same
+tick on a timeout or a corrupted reply (the board answers a repeated tick from its cache, so a
+retry never steps the controller twice). ``terminate`` sends STOP and closes.
+
+Failures raise :class:`~orchestrator.slave.SlaveError` with the tick and the silence: after
+``1 + retries`` attempts of ``timeout_s`` each without the reply, at once when the port fails
+(board unplugged, emulator killed), or when the board answers ERROR (:class:`BoardError`).
+
+Statistics (attributes, counted since ``setup``): ``retried_frames`` (requests sent again),
+``bad_frames`` (received frames discarded: COBS, CRC, length, unknown message),
+``missed_deadlines`` (paced mode), ``stale_frames`` (valid replies not for the current request,
+e.g. a late answer to a retried tick), ``watchdog_events`` (ACTUATE frames reporting that the
+board's watchdog zeroed the PWM), ``late_ticks`` (ticks the board saw late, paced mode),
+``ticks`` (completed exchanges); ``board_stats`` holds the board's own counters from STOP_ACK.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import struct
+import time
+from typing import Sequence
+
+from orchestrator.errors import InputError, check_int, check_range
+from orchestrator.slave import SlaveError, VariableInfo
+
+from . import protocol as P
+from .firmware.controller_params import DEFAULTS, PARAMS
+from .firmware.core_binding import _coerce
+from .transport import LinkLost, SerialTransport, TransportError
+
+__all__ = ["INPUTS", "OUTPUTS", "SerialControllerSlave", "BoardError", "query_hello"]
+
+ENCODERS = ("theta", "phi", "alpha", "psi")
+MOTORS = ("theta", "phi", "alpha")
+#: the controller FMU's inputs (name, type), in SENSORS order
+INPUTS: tuple[tuple[str, str], ...] = tuple(
+    [(f"encoder_count_{j}", "Integer") for j in ENCODERS] + [(f"adc_code_{j}", "Integer") for j in MOTORS])
+#: the controller FMU's outputs (name, type)
+OUTPUTS: tuple[tuple[str, str], ...] = tuple(
+    [(f"pwm_{j}", "Integer") for j in MOTORS] + [(f"ref_{j}", "Real") for j in ENCODERS]
+    + [(f"torque_est_{j}", "Real") for j in MOTORS] + [("status", "Integer"), ("phase", "Integer"),
+                                                      ("cycle", "Integer")])
+_INPUT_START = {**{f"encoder_count_{j}": 0 for j in ENCODERS}, **{f"adc_code_{j}": 2068 for j in MOTORS}}
+
+_SENSORS = struct.Struct(P.Sensors.FMT)
+_ACTUATE = struct.Struct(P.Actuate.FMT)
+_ACT_CODE = P.Actuate.CODE
+
+
+class BoardError(SlaveError):
+    """The board answered a request with ERROR; ``error`` is the :class:`protocol.Error`."""
+
+    def __init__(self, message: str, error: P.Error):
+        self.error = error
+        super().__init__(message)
+
+
+def _sleep_until(t: float) -> None:
+    """Sleep to 300 us before ``t`` (time.monotonic), then spin (docs: ~0.1 % late at 1 kHz)."""
+    left = t - time.monotonic()
+    if left > 0.0003:
+        time.sleep(left - 0.0003)
+    while time.monotonic() < t:
+        pass
+
+
+class SerialControllerSlave:
+    """The controller board (real or emulated) behind ``port`` as an orchestrator slave.
+
+    Parameters
+    ----------
+    name : str
+        The slave's name in the system (used in messages).
+    port : str
+        Serial device, pty path or pyserial URL (e.g. ``socket://host:port``).
+    baud : int
+        Baud rate (irrelevant for the Due's native USB port and for ptys).
+    timeout_s : float
+        How long to wait for each reply before sending the request again (s).
+    retries : int
+        How many times a request is sent again before giving up (so ``1 + retries`` attempts).
+    paced : bool
+        Real time: tick ``k`` is sent at ``t0 + k*dt`` of the wall clock (sleeping until then)
+        and its reply must arrive before ``t0 + (k+1)*dt``; each late reply counts in
+        ``missed_deadlines``. The default is lockstep in simulated time (as fast as the link).
+    watchdog_ms : int
+        The board's watchdog for this session (zero the PWM after this silence); 0 = the
+        board's default (100 ms).
+    """
+
+    def __init__(self, name: str, port: str, baud: int = 921600, *, timeout_s: float = 0.02,
+                 retries: int = 5, paced: bool = False, watchdog_ms: int = 0):
+        self.name = name
+        self.port = port
+        self.baud = int(check_range("baud", baud, 0, None, lo_open=True))
+        self.timeout_s = check_range("timeout_s", timeout_s, 0.0, 60.0, lo_open=True, unit="s")
+        if isinstance(retries, bool) or not isinstance(retries, int) or retries < 0:
+            raise InputError("retries", retries, "a whole number >= 0")
+        self.retries = retries
+        self.paced = bool(paced)
+        if isinstance(watchdog_ms, bool) or not isinstance(watchdog_ms, int) or not 0 <= watchdog_ms <= 65535:
+            raise InputError("watchdog_ms", watchdog_ms, "a whole number of ms in [0, 65535] (0: board default)")
+        self.watchdog_ms = watchdog_ms
+        self._vars = self._variable_table()
+        self._transport: SerialTransport | None = None
+        self._decoder = P.FrameDecoder()
+        self._seq = 0
+        self._running = False
+        self._inputs = [_INPUT_START[n] for n, _ in INPUTS]
+        self._outputs = self._initial_outputs()
+        self._in_index: list[int] = list(range(len(INPUTS)))
+        self._out_index: list[int] = list(range(len(OUTPUTS)))
+        self.hello: P.HelloReply | None = None
+        self.start_ack: P.StartAck | None = None
+        self.board_stats: P.BoardStats | None = None
+        self.parameters: dict | None = None
+        self.events: list[tuple[int, str]] = []  # (t_ns, text): watchdog, late ticks, link loss
+        self._reset_stats()
+
+    # ------------------------------------------------------------------ variable table
+    @staticmethod
+    def _variable_table() -> dict[str, VariableInfo]:
+        """The controller FMU's table (names, types, causalities, units, starts, descriptions)."""
+        from fmus.controller.fmu import variables as fmu_variables
+
+        table = {v.name: VariableInfo(v.name, v.type, v.causality, v.unit, v.start, v.description)
+                 for v in fmu_variables() if v.causality in ("parameter", "input", "output")}
+        names = {n: c for n, c in [(p.name, "parameter") for p in PARAMS]
+                 + [(n, "input") for n, _ in INPUTS] + [(n, "output") for n, _ in OUTPUTS]}
+        if {n: v.causality for n, v in table.items()} != names:  # pragma: no cover - guard
+            raise SlaveError("the controller FMU's variables no longer match the serial protocol's "
+                             "inputs, outputs and parameters (hw_bridge/serial_slave.py)")
+        return table
+
+    def variables(self) -> dict[str, VariableInfo]:
+        return dict(self._vars)
+
+    @staticmethod
+    def _initial_outputs() -> list:
+        # as the controller FMU: nothing driven before the first tick (all outputs 0)
+        return [0.0 if t == "Real" else 0 for _, t in OUTPUTS]
+
+    def _reset_stats(self) -> None:
+        self.retried_frames = 0
+        self.bad_frames = 0
+        self.missed_deadlines = 0
+        self.stale_frames = 0
+        self.watchdog_events = 0
+        self.late_ticks = 0
+        self.replayed_frames = 0
+        self.ticks = 0
+        self._last_watchdog = False
+
+    # ------------------------------------------------------------------ low level
+    def _fail(self, text: str) -> SlaveError:
+        return SlaveError(f"{self.name}: {text}")
+
+    def _next_seq(self) -> int:
+        self._seq = (self._seq + 1) & 0xFF
+        return self._seq
+
+    def _exchange(self, frame: bytes, seq: int, request: int, accept, what: str, t_ns: int = -1):
+        """Send ``frame`` until a reply that ``accept(payload)`` maps to a value arrives."""
+        tr = self._transport
+        if tr is None:
+            raise self._fail(f"{what}: the port is not open (setup not called or already terminated)")
+        attempts = 1 + self.retries
+        t_first = time.monotonic()
+        dec = self._decoder
+        for attempt in range(attempts):
+            if attempt:
+                self.retried_frames += 1
+            try:
+                tr.send(frame)
+                deadline = time.monotonic() + self.timeout_s
+                while True:
+                    data = tr.read(deadline)
+                    if not data:
+                        break  # timeout: send again
+                    bad0 = dec.bad_frames
+                    for payload in dec.feed(data):
+                        self._last_rx = time.monotonic()
+                        try:
+                            value = accept(payload)
+                            err = P.Error.unpack(payload) if payload[0] == P.Error.CODE else None
+                        except P.ProtocolError:
+                            self.bad_frames += 1  # a valid frame but not a valid message
+                            continue
+                        if value is not None:
+                            self.bad_frames += dec.bad_frames - bad0
+                            return value
+                        if err is not None and err.seq == seq and err.request == request:
+                            raise BoardError(f"{self.name}: {what}: {err.describe()}", err)
+                        self.stale_frames += 1
+                    if dec.bad_frames != bad0:
+                        self.bad_frames += dec.bad_frames - bad0
+                        break  # a corrupted frame, most likely our reply: send again now
+            except LinkLost as exc:
+                self._link_lost = True
+                silent = time.monotonic() - self._last_rx
+                self.events.append((t_ns, f"link lost: {exc}"))
+                raise self._fail(f"{what}: lost the link to the board on {self.port} "
+                                 f"({exc}); silent for {silent * 1e3:.0f} ms. The session is "
+                                 f"stopped; is the board powered and connected?") from None
+        now = time.monotonic()
+        raise self._fail(
+            f"{what}: no reply from the board on {self.port} after {attempts} attempts "
+            f"({self.timeout_s * 1e3:g} ms each, {(now - t_first) * 1e3:.0f} ms in all); the board "
+            f"has been silent for {(now - self._last_rx) * 1e3:.0f} ms. The session is stopped; "
+            f"check the cable, the port and that the board runs the kafsim firmware")
+
+    def _request(self, msg, reply_cls, what: str):
+        seq = self._next_seq()
+        msg = dataclasses.replace(msg, seq=seq)
+        frame = P.encode_frame(msg.pack())
+        code = reply_cls.CODE
+
+        def accept(payload):
+            if payload[0] == code and payload[1] == seq:
+                return reply_cls.unpack(payload)
+            return None
+
+        return self._exchange(frame, seq, msg.CODE, accept, what)
+
+    # ------------------------------------------------------------------ Slave interface
+    def setup(self, start_ns: int, parameters: dict[str, float | int | bool]) -> None:
+        if self._transport is not None:  # set up twice: end the first session properly
+            self.terminate()
+        values = dict(DEFAULTS)
+        self._inputs = [_INPUT_START[n] for n, _ in INPUTS]
+        input_index = {n: i for i, (n, _) in enumerate(INPUTS)}
+        for name, value in dict(parameters or {}).items():
+            if name in input_index:  # a start value of an input (as the FMU adapter allows)
+                self._inputs[input_index[name]] = check_int(f"{self.name}.{name}", value, -2**31, 2**31 - 1)
+                continue
+            values[name] = _coerce(name, value)  # InputError: unknown name or wrong type
+        self.parameters = values
+        self._tick_ns = round(values["tick_s"] * 1e9)
+        self._start_ns = int(start_ns)
+        self._reset_stats()
+        self._outputs = self._initial_outputs()
+        self._link_lost = False
+        self._last_rx = time.monotonic()
+        self._t0 = None
+        self._decoder.reset()
+        self._transport = SerialTransport(self.port, self.baud)
+        try:
+            self._transport.open()
+        except TransportError as exc:
+            self._transport = None
+            raise self._fail(str(exc)) from None
+        try:
+            self._handshake(values)
+        except BaseException:
+            self._transport.close(0)
+            self._transport = None
+            raise
+
+    def _handshake(self, values: dict) -> None:
+        ours = P.layout_hash()
+        hello = self._request(P.Hello(layout_hash=ours), P.HelloReply, "HELLO")
+        self.hello = hello
+        if hello.layout_hash != ours:
+            raise self._fail(
+                f"the board on {self.port} ({hello.name} {'.'.join(map(str, hello.firmware_version))}) "
+                f"was built from a different protocol or parameter table: layout hash "
+                f"{hello.layout_hash:#010x} (board, {hello.n_params} parameters, protocol "
+                f"{hello.version}) != {ours:#010x} (this kafsim, {len(PARAMS)} parameters, protocol "
+                f"{P.PROTOCOL_VERSION}); rebuild and flash the firmware from this tree (docs/hil.md)")
+        if hello.state == P.State.RUNNING:  # a previous PC died mid-session: end that one first
+            self._request(P.Stop(), P.StopAck, "STOP (of a session left running)")
+            self.events.append((self._start_ns, "stopped a session the board was still running"))
+        for msg in P.config_messages(values):
+            ack = self._request(msg, P.ConfigAck, f"CONFIG ({len(msg.entries)} parameters)")
+            if ack.count != len(msg.entries):
+                raise self._fail(f"the board applied {ack.count} of {len(msg.entries)} CONFIG entries")
+        flags = P.StartFlag.PACED if self.paced else 0
+        self.start_ack = self._request(P.Start(flags=flags, watchdog_ms=self.watchdog_ms),
+                                       P.StartAck, "START")
+        self._running = True
+
+    def bind(self, input_names: Sequence[str], output_names: Sequence[str]) -> None:
+        ins = [n for n, _ in INPUTS]
+        outs = [n for n, _ in OUTPUTS]
+        for n in input_names:
+            if n not in ins:
+                raise self._fail(f"{n!r} is not an input (inputs: {', '.join(ins)})")
+        for n in output_names:
+            if n not in outs:
+                raise self._fail(f"{n!r} is not an output (outputs: {', '.join(outs)})")
+        self._in_index = [ins.index(n) for n in input_names]
+        self._out_index = [outs.index(n) for n in output_names]
+
+    def set_inputs(self, values: Sequence) -> None:
+        inputs = self._inputs
+        for i, v in zip(self._in_index, values):
+            if type(v) is not int:
+                if isinstance(v, bool) or not (hasattr(v, "__index__") or
+                                               (isinstance(v, float) and v.is_integer())):
+                    raise self._fail(f"input {INPUTS[i][0]} = {v!r} is not an integer")
+                v = int(v)
+            inputs[i] = v
+
+    def step(self, t_ns: int, dt_ns: int) -> None:
+        if not self._running:
+            raise self._fail("step before setup (or after terminate/an error)")
+        if dt_ns != self._tick_ns:
+            raise self._fail(f"communication step size = {dt_ns * 1e-9:.9g} s is not allowed: the "
+                             f"controller runs once per firmware tick, tick_s = "
+                             f"{self._tick_ns * 1e-9:.9g} s (t = {t_ns * 1e-9:.9g} s)")
+        tick = t_ns // dt_ns
+        if not 0 <= tick <= P.MAX_TICK:
+            raise self._fail(f"tick {tick} (t = {t_ns} ns) does not fit the protocol's 32-bit tick")
+        seq = self._next_seq()
+        try:
+            frame = P.encode_frame(_SENSORS.pack(P.Sensors.CODE, seq, tick, *self._inputs))
+        except struct.error:
+            raise self._fail(f"tick {tick}: an input does not fit an int32: {self._inputs}") from None
+        if self.paced:
+            if self._t0 is None:
+                self._t0, self._k0 = time.monotonic(), tick
+            start = self._t0 + (tick - self._k0) * dt_ns * 1e-9
+            _sleep_until(start)
+
+        def accept(payload):
+            if payload[0] == _ACT_CODE and len(payload) == _ACTUATE.size:
+                r = _ACTUATE.unpack(payload)
+                if r[2] == tick:
+                    return r
+            return None
+
+        try:
+            r = self._exchange(frame, seq, P.Sensors.CODE, accept,
+                               f"SENSORS tick {tick} (t = {t_ns * 1e-9:.6f} s)", t_ns)
+        except SlaveError:
+            self._running = False
+            raise
+        if self.paced and time.monotonic() > start + dt_ns * 1e-9:
+            self.missed_deadlines += 1
+        flags = r[3]
+        if flags & P.ActuateFlag.REPLAY:
+            self.replayed_frames += 1
+        wd = bool(flags & P.ActuateFlag.WATCHDOG)
+        if wd and not self._last_watchdog:
+            self.watchdog_events += 1
+            self.events.append((t_ns, f"the board's watchdog zeroed the PWM before tick {tick}"))
+        self._last_watchdog = wd
+        if flags & P.ActuateFlag.LATE:
+            self.late_ticks += 1
+        # r: code, seq, tick, flags, pwm*3, ref*4, torque*3, status, phase, cycle
+        self._outputs = list(r[4:])
+        self.ticks += 1
+
+    def get_outputs(self) -> list:
+        out = self._outputs
+        return [out[i] for i in self._out_index]
+
+    def terminate(self) -> None:
+        """STOP the session (PWM 0 on the board) and close the port. Never raises."""
+        tr, running = self._transport, self._running
+        self._running = False
+        if tr is None:
+            return
+        try:
+            if running or not self._link_lost:
+                retries, self.retries = self.retries, min(self.retries, 2)
+                try:
+                    ack = self._request(P.Stop(), P.StopAck, "STOP")
+                    self.board_stats = ack.stats
+                finally:
+                    self.retries = retries
+        except Exception:  # noqa: BLE001 - terminate must not raise (board gone, ...)
+            pass
+        finally:
+            self._transport = None
+            tr.close()
+
+    # ------------------------------------------------------------------ conveniences
+    def board_status(self) -> P.HelloReply:
+        """Ask the board for its HELLO_REPLY now (state, counters, the PWM it applies).
+
+        Side-effect free, also mid-session (between steps)."""
+        return self._request(P.Hello(layout_hash=P.layout_hash()), P.HelloReply, "HELLO")
+
+    @property
+    def outputs(self) -> dict:
+        """All outputs by name (the last tick's)."""
+        return {n: v for (n, _), v in zip(OUTPUTS, self._outputs)}
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.terminate()
+
+
+def query_hello(port: str, baud: int = 921600, *, timeout_s: float = 0.2, retries: int = 3) -> P.HelloReply:
+    """Open ``port``, send one HELLO (with this kafsim's layout hash) and return the reply.
+
+    Side-effect free on a running session. Raises SlaveError if the board does not answer.
+    """
+    s = SerialControllerSlave("board", port, baud, timeout_s=timeout_s, retries=retries)
+    s._transport = SerialTransport(port, baud)
+    s._last_rx = time.monotonic()
+    s._link_lost = False
+    try:
+        s._transport.open()
+    except TransportError as exc:
+        s._transport = None
+        raise SlaveError(str(exc)) from None
+    try:
+        return s._request(P.Hello(layout_hash=P.layout_hash()), P.HelloReply, "HELLO")
+    finally:
+        s._transport.close()
+        s._transport = None
