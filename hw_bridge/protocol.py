@@ -621,16 +621,20 @@ def decode_message(payload: bytes):
     return cls.unpack(payload)
 
 
-def config_messages(values: dict[str, float | int], first_seq: int = 0) -> list[Config]:
-    """CONFIG messages that set every parameter of ``values`` (name -> value), in table order.
+def config_messages(values: dict[str, float | int], first_seq: int = 0,
+                    per_frame: int = CONFIG_MAX_ENTRIES) -> list[Config]:
+    """CONFIG messages that set every parameter of ``values`` (name -> value), in table order,
+    ``per_frame`` entries each (at most CONFIG_MAX_ENTRIES).
 
     ``values`` must name only parameters of the table (the caller validates the names);
     sequence numbers count up from ``first_seq`` (mod 256).
     """
+    if not 1 <= per_frame <= CONFIG_MAX_ENTRIES:
+        raise ProtocolError(f"per_frame = {per_frame}: 1 to {CONFIG_MAX_ENTRIES}")
     index = {p.name: i for i, p in enumerate(PARAMS)}
     entries = [(index[name], values[name]) for name in sorted(values, key=index.__getitem__)]
-    return [Config((first_seq + k) % 256, tuple(entries[i:i + CONFIG_MAX_ENTRIES]))
-            for k, i in enumerate(range(0, len(entries), CONFIG_MAX_ENTRIES))]
+    return [Config((first_seq + k) % 256, tuple(entries[i:i + per_frame]))
+            for k, i in enumerate(range(0, len(entries), per_frame))]
 
 
 # =============================================================================================

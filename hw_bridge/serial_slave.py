@@ -99,7 +99,7 @@ class SerialControllerSlave:
         board's default (100 ms).
     """
 
-    def __init__(self, name: str, port: str, baud: int = 921600, *, timeout_s: float = 0.02,
+    def __init__(self, name: str, port: str, baud: int = 921600, *, timeout_s: float = 0.005,
                  retries: int = 5, paced: bool = False, watchdog_ms: int = 0):
         self.name = name
         self.port = port
@@ -178,9 +178,15 @@ class SerialControllerSlave:
         attempts = 1 + self.retries
         t_first = time.monotonic()
         dec = self._decoder
-        for attempt in range(attempts):
+        attempt = 0
+        # At least 1 + retries attempts; beyond them, go on while the board is alive but the link
+        # noisy (any bytes -- garbage too -- within the last silence_s), up to MAX_ATTEMPTS.
+        last_bytes = time.monotonic() if attempts > 0 else 0.0
+        while attempt < attempts or (time.monotonic() - last_bytes < self.silence_s
+                                     and attempt < self.MAX_ATTEMPTS):
             if attempt:
                 self.retried_frames += 1
+            attempt += 1
             try:
                 tr.send(frame)
                 deadline = time.monotonic() + self.timeout_s
@@ -188,6 +194,7 @@ class SerialControllerSlave:
                     data = tr.read(deadline)
                     if not data:
                         break  # timeout: send again
+                    last_bytes = time.monotonic()
                     bad0 = dec.bad_frames
                     for payload in dec.feed(data):
                         self._last_rx = time.monotonic()
@@ -215,7 +222,7 @@ class SerialControllerSlave:
                                  f"stopped; is the board powered and connected?") from None
         now = time.monotonic()
         raise self._fail(
-            f"{what}: no reply from the board on {self.port} after {attempts} attempts "
+            f"{what}: no reply from the board on {self.port} after {attempt} attempts "
             f"({self.timeout_s * 1e3:g} ms each, {(now - t_first) * 1e3:.0f} ms in all); the board "
             f"has been silent for {(now - self._last_rx) * 1e3:.0f} ms. The session is stopped; "
             f"check the cable, the port and that the board runs the kafsim firmware")
@@ -267,7 +274,23 @@ class SerialControllerSlave:
             self._transport = None
             raise
 
+    #: set-up is not time-critical: it retries harder than a tick, and sends CONFIG in small frames,
+    #: so a noisy link (a 250-byte frame survives 1 % byte errors only 8 % of the time) still connects
+    SETUP_RETRIES = 50
+    CONFIG_PER_FRAME = 6
+    #: a board that sent no byte at all for this long is gone (it also zeroes PWM itself after
+    #: its watchdog, 100 ms by default); while bytes arrive (a noisy link) the slave keeps retrying
+    silence_s = 0.1
+    MAX_ATTEMPTS = 1000
+
     def _handshake(self, values: dict) -> None:
+        retries, self.retries = self.retries, max(self.retries, self.SETUP_RETRIES)
+        try:
+            self._handshake_steps(values)
+        finally:
+            self.retries = retries
+
+    def _handshake_steps(self, values: dict) -> None:
         ours = P.layout_hash()
         hello = self._request(P.Hello(layout_hash=ours), P.HelloReply, "HELLO")
         self.hello = hello
@@ -281,7 +304,7 @@ class SerialControllerSlave:
         if hello.state == P.State.RUNNING:  # a previous PC died mid-session: end that one first
             self._request(P.Stop(), P.StopAck, "STOP (of a session left running)")
             self.events.append((self._start_ns, "stopped a session the board was still running"))
-        for msg in P.config_messages(values):
+        for msg in P.config_messages(values, per_frame=self.CONFIG_PER_FRAME):
             ack = self._request(msg, P.ConfigAck, f"CONFIG ({len(msg.entries)} parameters)")
             if ack.count != len(msg.entries):
                 raise self._fail(f"the board applied {ack.count} of {len(msg.entries)} CONFIG entries")

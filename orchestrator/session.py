@@ -97,10 +97,20 @@ def _serial_controller(spec: str):
         raise InputError("controller", spec, "fmu (the serial bridge is not available in this build)") from None
     if spec == "emulator":
         from hw_bridge.emulator import start_emulator
-        emu = start_emulator()
-        slave = SerialControllerSlave("controller", emu.port)
-        slave._emulator = emu   # kept alive with the slave; killed at terminate
-        return slave
+
+        class EmulatedBoard(SerialControllerSlave):
+            """The controller board emulated behind a pty; the emulator stops with the slave."""
+
+            def __init__(self):
+                self.emulator = start_emulator()
+                super().__init__("controller", self.emulator.port)
+
+            def terminate(self):
+                try:
+                    super().terminate()
+                finally:
+                    self.emulator.stop()
+        return EmulatedBoard()
     if spec.startswith("serial:"):
         rest = spec[len("serial:"):]
         port, _, baud = rest.partition("@")
@@ -161,6 +171,7 @@ def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = 
         ex.add_observer(ProgressObserver(progress))
     if sc.faults:
         ex.add_manipulator(FaultInjector(sc.faults))
+    ex.add_observer(_LinkStats(system.slaves["controller"]))
     result = ex.run(n_steps)
     guids = {n: getattr(s, "guid", None) for n, s in system.slaves.items()}
     return SessionResult(sc, log, list(ex.events), result.steps, tick_ns, result.wall_s, result.stop_reason,
@@ -184,6 +195,31 @@ class _RecorderEvents:
 
     def finish(self, execution, error):
         pass
+
+
+class _LinkStats:
+    """At the end of a run over a serial link, logs its statistics as an event (so they are in the
+    summary and the recording)."""
+
+    def __init__(self, slave):
+        self.slave = slave
+
+    def setup(self, execution):
+        pass
+
+    def step_complete(self, t_ns, execution):
+        pass
+
+    def event(self, ev):
+        pass
+
+    def finish(self, execution, error):
+        s = self.slave
+        if not hasattr(s, "retried_frames"):
+            return
+        execution.log(execution.t_ns, "INFO",
+                      f"serial link: {getattr(s, 'ticks', 0)} ticks, {s.retried_frames} retried frames, "
+                      f"{s.bad_frames} bad frames, {getattr(s, 'missed_deadlines', 0)} missed deadlines")
 
 
 def summarise(res: SessionResult) -> dict:

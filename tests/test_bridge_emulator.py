@@ -111,7 +111,9 @@ def test_whole_default_session_is_bit_identical_to_the_in_process_core(emu):
     assert (last["phase"], last["cycle"]) == (3, 3)
     assert s.ticks == n
     assert s.board_stats.steps == n and s.board_stats.last_tick == n - 1
-    assert s.board_stats.repeats == s.replayed_frames  # only retries (if any) are replays
+    # every board replay answers a PC resend (a timeout on this shared machine can make one, and a
+    # late replay may arrive after the PC moved on); no tick was stepped twice (steps == n above)
+    assert s.board_stats.repeats <= s.retried_frames
     print(f"\nwhole session: {n} ticks, {s.retried_frames} retried frames, {s.bad_frames} bad frames")
 
 
@@ -192,16 +194,18 @@ def test_killing_the_board_during_a_step_raises_within_100_ms():
 
 
 def test_a_silent_board_gives_up_after_the_retries(emu):
+    """At least 1 + retries attempts, and until no byte has come for silence_s (0.1 s)."""
     s = make_slave(emu.port, SHORT, timeout_s=0.01, retries=3)
     lockstep(s, SHORT, 20)
     os.kill(emu.process.pid, signal.SIGSTOP)
     try:
         t0 = time.monotonic()
-        with pytest.raises(SlaveError, match=r"SENSORS tick 20 .*no reply .* after 4 attempts .*"
+        with pytest.raises(SlaveError, match=r"SENSORS tick 20 .*no reply .* after \d+ attempts .*"
                                              r"silent for \d+ ms"):
             s.step(20 * DT, DT)
-        assert time.monotonic() - t0 >= 0.04
-        assert s.retried_frames == 3
+        elapsed = time.monotonic() - t0
+        assert s.silence_s <= elapsed < s.silence_s + 0.5
+        assert s.retried_frames >= 3
     finally:
         os.kill(emu.process.pid, signal.SIGCONT)
         s.terminate()

@@ -128,7 +128,7 @@ def _print_report(res, summary):
                 ["joint", "RMS error (deg)", "paper (Fig. 11)", "", "peak torque (N m)", "peak current (A)",
                  "ROM reached (deg)"], rows)
     for e in summary["events"]:
-        if e["level"] != "INFO" or e["text"].startswith(("session", "safety")):
+        if e["level"] != "INFO" or e["text"].startswith(("session", "safety", "serial link")):
             print(f"  {e['t']:9.3f} s  {e['level']:5s} {e['text']}")
     sim = summary["steps"] * summary["tick_s"]
     print(f"{summary['steps']} steps, {sim:.2f} s simulated in {summary['wall_s']:.2f} s wall "
