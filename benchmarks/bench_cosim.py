@@ -3,7 +3,8 @@ quantisation and recording, against the same FMUs stepped by a minimal hand-writ
 ctypes calls, the same quantisation C code) and by libcosimpy, all in this process.
 
 Targets (issue 4 / 5): the default 60 s session at least 50x faster than real time; the
-orchestrator's overhead over the minimal loop under 20 %; recording under 50 % extra.
+orchestrator's overhead over the minimal fmpy loop under 20 %; recording under 50 % extra.
+A second, stricter baseline calls the FMUs' C functions through raw ctypes.
 Usage: python benchmarks/bench_cosim.py [--seconds 60] [--json FILE]
 """
 
@@ -43,13 +44,12 @@ def orchestrator_run(seconds, quantised=True, record=False):
     return res.steps, wall
 
 
-def minimal_loop(fmus, seconds):
-    """The least a master can do: two FMUs, raw ctypes calls, quantisation in between."""
+def _open_pair(fmus):
+    """The plant and controller FMUs, initialised with the default session's controller parameters."""
     from fmpy import extract, read_model_description
     from fmpy.fmi2 import FMU2Slave
     from fmus.board_io.model import BoardIO
     from orchestrator.session import controller_parameters
-    board = BoardIO()
     slaves = {}
     for name in ("KafPlant", "KafController"):
         md = read_model_description(str(fmus[name]))
@@ -63,6 +63,18 @@ def minimal_loop(fmus, seconds):
                 (s.setReal if isinstance(v, float) else s.setInteger)([vr[k]], [v])
         s.exitInitializationMode()
         slaves[name] = (s, vr)
+    return BoardIO(), slaves
+
+
+def _close(slaves):
+    for s, _ in slaves.values():
+        s.terminate()
+        s.freeInstance()
+
+
+def minimal_loop(fmus, seconds):
+    """The least a master can do: two FMUs, raw ctypes calls, quantisation in between."""
+    board, slaves = _open_pair(fmus)
     (p, pvr), (c, cvr) = slaves["KafPlant"], slaves["KafController"]
     U, D, I = ctypes.c_uint32, ctypes.c_double, ctypes.c_int32
     p_out = (U * 7)(*[pvr[f"encoder_shaft_{j}"] for j in J4] + [pvr[f"sensor_voltage_{j}"] for j in J3])
@@ -86,9 +98,29 @@ def minimal_loop(fmus, seconds):
         pl.fmi2SetReal(pc, p_in, 3, duty)
         pl.fmi2DoStep(pc, D(t), D(1e-3), 1)
     wall = time.perf_counter() - t0
-    for s, _ in slaves.values():
-        s.terminate()
-        s.freeInstance()
+    _close(slaves)
+    return n, wall
+
+
+def fmpy_loop(fmus, seconds):
+    """The minimal hand-written loop through fmpy's own API (setReal/doStep/getReal), as issue 4 asks."""
+    board, slaves = _open_pair(fmus)
+    (p, pvr), (c, cvr) = slaves["KafPlant"], slaves["KafController"]
+    p_out = [pvr[f"encoder_shaft_{j}"] for j in J4] + [pvr[f"sensor_voltage_{j}"] for j in J3]
+    p_in = [pvr[f"duty_{j}"] for j in J3]
+    c_in = [cvr[f"encoder_count_{j}"] for j in J4] + [cvr[f"adc_code_{j}"] for j in J3]
+    c_out = [cvr[f"pwm_{j}"] for j in J3]
+    n = int(round(seconds * 1000))
+    t0 = time.perf_counter()
+    for k in range(n):
+        t = k * 1e-3
+        y = p.getReal(p_out)
+        c.setInteger(c_in, board.sample7(y))
+        c.doStep(t, 1e-3)
+        p.setReal(p_in, board.actuate(c.getInteger(c_out)))
+        p.doStep(t, 1e-3)
+    wall = time.perf_counter() - t0
+    _close(slaves)
     return n, wall
 
 
@@ -114,6 +146,7 @@ def main(argv=None):
     rows["orchestrator, quantised"] = orchestrator_run(args.seconds)
     rows["orchestrator, ideal"] = orchestrator_run(args.seconds, quantised=False)
     rows["orchestrator, quantised + MCAP recording"] = orchestrator_run(args.seconds, record=True)
+    rows["minimal fmpy loop (2 FMUs, fmpy API)"] = fmpy_loop(fmus, args.seconds)
     rows["minimal fmpy/ctypes loop (2 FMUs)"] = minimal_loop(fmus, args.seconds)
     rows["libcosimpy, KafRig.ssp (3 FMUs)"] = libcosim_run(fmus, args.seconds)
     print(f"{'run':45s} {'steps':>7s} {'wall s':>8s} {'steps/s':>9s} {'x real time':>12s}")
@@ -125,12 +158,16 @@ def main(argv=None):
     base = out["minimal fmpy/ctypes loop (2 FMUs)"]["wall_s"] / out["minimal fmpy/ctypes loop (2 FMUs)"]["steps"]
     orch = out["orchestrator, quantised"]["wall_s"] / out["orchestrator, quantised"]["steps"]
     rec = out["orchestrator, quantised + MCAP recording"]["wall_s"] / out["orchestrator, quantised + MCAP recording"]["steps"]
-    ratios = {"orchestrator_overhead_over_minimal": orch / base - 1.0,
+    fm = out["minimal fmpy loop (2 FMUs, fmpy API)"]["wall_s"] / out["minimal fmpy loop (2 FMUs, fmpy API)"]["steps"]
+    ratios = {"orchestrator_overhead_over_minimal_fmpy_loop": orch / fm - 1.0,
+              "orchestrator_overhead_over_minimal": orch / base - 1.0,
               "recording_extra": rec / orch - 1.0,
               "libcosim_over_orchestrator": (out["libcosimpy, KafRig.ssp (3 FMUs)"]["wall_s"]
                                              / out["libcosimpy, KafRig.ssp (3 FMUs)"]["steps"]) / orch}
-    print(f"orchestrator overhead over the minimal loop: {100 * ratios['orchestrator_overhead_over_minimal']:+.0f} % "
-          f"(target < 20 %)")
+    print(f"orchestrator overhead over the minimal fmpy loop: "
+          f"{100 * ratios['orchestrator_overhead_over_minimal_fmpy_loop']:+.0f} % (target < 20 %)")
+    print(f"orchestrator overhead over the raw-ctypes loop (stricter): "
+          f"{100 * ratios['orchestrator_overhead_over_minimal']:+.0f} %")
     print(f"recording costs: {100 * ratios['recording_extra']:+.0f} % (target < 50 %)")
     print(f"libcosimpy time per step / orchestrator's: {ratios['libcosim_over_orchestrator']:.2f}")
     print(f"default session real-time factor: {out['orchestrator, quantised']['realtime_factor']:.1f} (target >= 50)")

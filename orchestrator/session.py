@@ -140,6 +140,8 @@ class SessionResult:
 
     @property
     def exit_code(self) -> int:
+        if isinstance(self.error, KeyboardInterrupt):
+            return 130
         if self.error is not None:
             return getattr(self.error, "exit_code", 1)
         return 3 if self.tripped else 0

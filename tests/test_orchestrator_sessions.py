@@ -175,6 +175,13 @@ def test_cli_fault_run_exits_3_and_records(tmp_path, fmus):
     for j in ("theta", "phi", "alpha"):
         assert abs(got["rms_deg"][j] - s["rms_deg"][j]) < 1e-9
     assert any("safety trip" in e["text"] for e in got["events"])
+    import shutil
+    import subprocess
+    import sys
+    from pathlib import Path
+    rerun = shutil.which("rerun") or str(Path(sys.executable).parent / "rerun")
+    check = subprocess.run([rerun, "mcap", "check", str(rec)], capture_output=True, text=True, timeout=120)
+    assert check.returncode == 0, check.stdout + check.stderr     # a real run's file, not only synthetic ones
 
 
 def test_cli_tick_and_order_options(tmp_path, fmus):
