@@ -137,18 +137,21 @@ def libcosim_run(fmus, seconds):
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--repeat", type=int, default=3, help="runs per configuration; the fastest counts")
     ap.add_argument("--json")
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     fmus = build_all()
     orchestrator_run(2.0)   # warm-up (imports, builds)
-    rows = {}
-    rows["orchestrator, quantised"] = orchestrator_run(args.seconds)
-    rows["orchestrator, ideal"] = orchestrator_run(args.seconds, quantised=False)
-    rows["orchestrator, quantised + MCAP recording"] = orchestrator_run(args.seconds, record=True)
-    rows["minimal fmpy loop (2 FMUs, fmpy API)"] = fmpy_loop(fmus, args.seconds)
-    rows["minimal fmpy/ctypes loop (2 FMUs)"] = minimal_loop(fmus, args.seconds)
-    rows["libcosimpy, KafRig.ssp (3 FMUs)"] = libcosim_run(fmus, args.seconds)
+    runs = {
+        "orchestrator, quantised": lambda: orchestrator_run(args.seconds),
+        "orchestrator, ideal": lambda: orchestrator_run(args.seconds, quantised=False),
+        "orchestrator, quantised + MCAP recording": lambda: orchestrator_run(args.seconds, record=True),
+        "minimal fmpy loop (2 FMUs, fmpy API)": lambda: fmpy_loop(fmus, args.seconds),
+        "minimal fmpy/ctypes loop (2 FMUs)": lambda: minimal_loop(fmus, args.seconds),
+        "libcosimpy, KafRig.ssp (3 FMUs)": lambda: libcosim_run(fmus, args.seconds),
+    }
+    rows = {name: min((fn() for _ in range(args.repeat)), key=lambda r: r[1]) for name, fn in runs.items()}
     print(f"{'run':45s} {'steps':>7s} {'wall s':>8s} {'steps/s':>9s} {'x real time':>12s}")
     out = {}
     for name, (steps, wall) in rows.items():

@@ -85,6 +85,9 @@ class FixedStepAlgorithm:
         if self.order == "jacobi":
             self._transfer_all(start_ns)
         self.before = {n: list(v) for n, v in self.outputs.items()}
+        # bound methods, once: the step loop does no attribute lookups
+        self._calls = [(name, self.inputs[name], slaves.set_inputs, slaves.step, slaves.get_outputs)
+                       for name, slaves in ((n, sysm.slaves[n]) for n in self.slave_order)]
 
     @staticmethod
     def _start(info):
@@ -140,22 +143,21 @@ class FixedStepAlgorithm:
             self._gather(name, t_ns)
 
     def do_step(self, t_ns: int, dt_ns: int) -> None:
-        slaves = self.system.slaves
-        self.before = dict(self.outputs)
+        outputs = self.outputs
+        self.before = dict(outputs)
         if self.order == "firmware":
-            for name in self.slave_order:
-                self._gather(name, t_ns)
-                s = slaves[name]
-                s.set_inputs(self.inputs[name])
-                s.step(t_ns, dt_ns)
-                self.outputs[name] = s.get_outputs()
+            gather = self._gather
+            for name, ins, set_inputs, step, get_outputs in self._calls:
+                gather(name, t_ns)
+                set_inputs(ins)
+                step(t_ns, dt_ns)
+                outputs[name] = get_outputs()
         else:
-            for name in self.slave_order:
-                s = slaves[name]
-                s.set_inputs(self.inputs[name])
-                s.step(t_ns, dt_ns)
-            for name in self.slave_order:
-                self.outputs[name] = slaves[name].get_outputs()
+            for name, ins, set_inputs, step, get_outputs in self._calls:
+                set_inputs(ins)
+                step(t_ns, dt_ns)
+            for name, ins, set_inputs, step, get_outputs in self._calls:
+                outputs[name] = get_outputs()
             self._transfer_all(t_ns + dt_ns)
 
     def terminate(self) -> None:

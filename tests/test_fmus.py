@@ -290,3 +290,9 @@ def test_controller_defaults_agree_with_the_plant_and_board():
     assert DEFAULTS["adc_bits"] == bio.adc_bits and DEFAULTS["adc_vref"] == bio.adc_vref
     assert DEFAULTS["enc_gear_phi"] == plant.motor[1].N
     assert DEFAULTS["supply_voltage"] == plant.supply_voltage and DEFAULTS["driver_drop"] == plant.driver_drop
+
+
+def test_rebuilding_unchanged_sources_is_a_no_op(built):
+    before = {k: (p.stat().st_mtime_ns, p.read_bytes()) for k, p in built.items()}
+    again = build_all(next(iter(built.values())).parent)
+    assert {k: (p.stat().st_mtime_ns, p.read_bytes()) for k, p in again.items()} == before

@@ -223,3 +223,12 @@ def test_bad_scenarios_are_rejected_before_the_run_with_the_key_path(tmp_path, b
 ])
 def test_bad_cli_options_exit_2(args, words):
     assert_clean_input_error(kafsim("run", *args, "--no-record", "--quiet"), *words)
+
+
+def test_paper_sine_follows_eq17_to_full_extension(fmus):
+    res = _run("paper-sine")
+    assert res.error is None and not res.tripped and res.stop_reason == "session finished"
+    theta = np.degrees(res.log.column("theta"))
+    ref = np.degrees(res.log.column("ref_theta"))
+    assert ref.max() == pytest.approx(90.0, abs=1e-6)             # 45 (1 - cos) peaks at 90 deg
+    assert 88.0 < theta.max() < 92.0
