@@ -59,14 +59,12 @@ def write_ssp(fmus: dict[str, Path], path: Path, parameters: dict[str, dict] | N
               stop_time: float = 60.0) -> Path:
     """Write the SSP 1.0 archive of the rig. ``parameters``: component -> {name: value} overriding
     the FMUs' start values in the component's parameter set."""
-    from fmus.fmu_builder import value_references  # noqa: F401  (keeps the import cheap elsewhere)
     all_specs = specs()
     parameters = parameters or {}
     comp_xml = []
     for comp, mid in COMPONENTS.items():
         spec = all_specs[mid]
-        used = {v for c, v, *_ in [(a, b) for a, b, _, _ in CONNECTIONS if a == comp]} | \
-               {v for c, v in [(c2, v2) for _, _, c2, v2 in CONNECTIONS if c2 == comp]}
+        used = {av for a, av, _, _ in CONNECTIONS if a == comp} | {bv for _, _, b, bv in CONNECTIONS if b == comp}
         connectors = []
         for var in spec.variables:
             if var.name in used:

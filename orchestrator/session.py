@@ -6,7 +6,6 @@ One function, :func:`run_session`, serves the CLI, the tests and the benchmarks.
 from __future__ import annotations
 
 import math
-import time
 from dataclasses import dataclass, field
 from pathlib import Path
 

@@ -15,7 +15,6 @@ import subprocess
 import warnings
 import xml.etree.ElementTree as ET
 import zipfile
-from ctypes import byref
 from pathlib import Path
 
 import numpy as np

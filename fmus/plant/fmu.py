@@ -9,8 +9,6 @@ core as the CLI and the tests. Variable meanings: docs/fmus.md.
 from __future__ import annotations
 
 import math
-from pathlib import Path
-
 from fmus.fmu_builder import Experiment, FmuSpec, Variable
 from fmus.plant.model import MOTOR_JOINTS, JOINTS, PLANT_SOURCES, SRC_DIR, plant_parameters
 

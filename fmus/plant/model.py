@@ -13,7 +13,6 @@ True
 from __future__ import annotations
 
 import ctypes
-import math
 import tomllib
 import warnings
 from functools import lru_cache
@@ -25,7 +24,7 @@ from fmus.native import load_library
 from orchestrator.errors import InputError, check_range, check_int
 
 __all__ = [
-    "SRC_DIR", "PLANT_SOURCES", "JOINTS", "MOTOR_JOINTS", "SUBJECT_PRESETS", "subject_presets", "FIT_RANGE_M",
+    "SRC_DIR", "PLANT_SOURCES", "JOINTS", "MOTOR_JOINTS", "subject_presets", "FIT_RANGE_M",
     "KafMotor", "KafPlantParams", "plant_parameters", "load_parameter_file", "PlantModel", "lib",
     "subject_mass_height",
 ]
@@ -321,6 +320,3 @@ class PlantModel:
             q[3], qd[3] = c * q[1], c * qd[1]
         return np.array(q + qd + list(map(float, currents)))
 
-
-def _deg(x):
-    return math.degrees(x)
