@@ -20,7 +20,6 @@ from orchestrator.slave import SlaveError, VariableInfo
 __all__ = ["FmuSlave"]
 
 _CT = {"Real": ctypes.c_double, "Integer": ctypes.c_int32, "Boolean": ctypes.c_int32}
-_FN = {"Real": "Real", "Integer": "Integer", "Boolean": "Boolean"}
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal", 5: "Pending"}
 
 
@@ -109,7 +108,7 @@ class FmuSlave:
         self._setters, self._getters = {}, {}
         for typ, ct in _CT.items():
             for kind, table in (("Set", self._setters), ("Get", self._getters)):
-                f = getattr(dll, f"fmi2{kind}{_FN[typ]}")
+                f = getattr(dll, f"fmi2{kind}{typ}")
                 f.argtypes = [ctypes.c_void_p, ctypes.POINTER(ctypes.c_uint32), ctypes.c_size_t, ctypes.POINTER(ct)]
                 f.restype = ctypes.c_int
                 table[typ] = f

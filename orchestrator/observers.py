@@ -13,7 +13,7 @@ import numpy as np
 from orchestrator.execution import Observer
 
 __all__ = ["RECORD_COLUMNS", "COLUMN_SOURCES", "RowObserver", "MemoryLog", "SessionMonitor", "ProgressObserver",
-           "STATUS_BITS", "status_text"]
+           "TRIP_WORDS", "status_text"]
 
 J4 = ("theta", "phi", "alpha", "psi")
 J3 = ("theta", "phi", "alpha")
@@ -36,17 +36,19 @@ from orchestrator.recording.session import RECORD_COLUMNS  # noqa: E402  (the re
 if list(COLUMN_SOURCES) != list(RECORD_COLUMNS):  # pragma: no cover - a programming error
     raise ImportError("observers.COLUMN_SOURCES does not follow recording.RECORD_COLUMNS")
 
-STATUS_BITS = {0: "running", 1: "dwell", 2: "finished", 3: "tripped", 4: "robot ROM limit", 5: "session ROM limit",
-               6: "tracking error limit", 7: "encoder count jump", 8: "encoder stuck (motor-model mismatch)",
-               9: "invalid parameter"}
-TRIP_CAUSES = (4, 5, 6, 7, 8, 9)
-JOINT_BITS = {16: "theta", 17: "phi", 18: "alpha", 19: "psi"}
+from hw_bridge.firmware.core_binding import STATUS  # noqa: E402  (the bit layout of kaf_ctrl.h)
+
+#: how a trip cause reads in an event, by the core's status-bit name
+TRIP_WORDS = {"TRIP_ROBOT_ROM": "robot ROM limit", "TRIP_SESSION_ROM": "session ROM limit",
+              "TRIP_TRACKING": "tracking error limit", "TRIP_ENCODER_JUMP": "encoder count jump",
+              "TRIP_ENCODER_STUCK": "encoder stuck (motor-model mismatch)", "TRIP_PARAM": "invalid parameter"}
 PHASES = {0: "approach", 1: "ramp", 2: "dwell", 3: "finished"}
 
 
 def status_text(word: int) -> str:
-    causes = [STATUS_BITS[b] for b in TRIP_CAUSES if word >> b & 1]
-    joints = [n for b, n in JOINT_BITS.items() if word >> b & 1]
+    """The trip causes and joints of a status word, e.g. ``tracking error limit (theta)``."""
+    causes = [text for name, text in TRIP_WORDS.items() if word & STATUS[name]]
+    joints = [name[len("JOINT_"):].lower() for name, bit in STATUS.items() if name.startswith("JOINT_") and word & bit]
     return ", ".join(causes) + (f" ({', '.join(joints)})" if joints else "")
 
 
@@ -144,12 +146,12 @@ class SessionMonitor(Observer):
             elif last is None or phase != last[1]:
                 where = f"cycle {cycle + 1}" if cycle >= 0 else "start"
                 execution.log(t_ns, "INFO", f"phase {PHASES.get(phase, phase)} ({where})")
-        if status >> 3 & 1 and self.tripped_at is None:
+        if status & STATUS["TRIPPED"] and self.tripped_at is None:
             self.tripped_at = t_ns
             self.trip_text = status_text(status)
             execution.log(t_ns, "ERROR", f"safety trip: {self.trip_text}; PWM set to zero")
             execution.request_stop(t_ns + self.grace, "safety trip")
-        elif status >> 2 & 1 and (last is None or not last[0] >> 2 & 1):
+        elif status & STATUS["FINISHED"] and (last is None or not int(last[0]) & STATUS["FINISHED"]):
             execution.log(t_ns, "INFO", "session finished")
             execution.request_stop(t_ns, "session finished")
         self._last = now

@@ -13,7 +13,7 @@ import numpy as np
 
 from orchestrator.algorithm import FixedStepAlgorithm
 from orchestrator.errors import InputError
-from orchestrator.execution import Execution
+from orchestrator.execution import Execution, Observer
 from orchestrator.manipulators import FaultInjector
 from orchestrator.observers import MemoryLog, ProgressObserver, RowObserver, SessionMonitor
 from orchestrator.scenario import Scenario
@@ -179,40 +179,22 @@ def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = 
                          monitor.tripped_at is not None, result.error, guids=guids)
 
 
-class _RecorderEvents:
-    """Forwards events to the recorder and closes it when the run ends (also after an error)."""
+class _RecorderEvents(Observer):
+    """Forwards every event to the recorder (which the caller closes after the run)."""
 
     def __init__(self, recorder):
         self.recorder = recorder
 
-    def setup(self, execution):
-        pass
-
-    def step_complete(self, t_ns, execution):
-        pass
-
     def event(self, ev):
         self.recorder.log(ev.t_ns, ev.level, ev.text)
 
-    def finish(self, execution, error):
-        pass
 
-
-class _LinkStats:
+class _LinkStats(Observer):
     """At the end of a run over a serial link, logs its statistics as an event (so they are in the
     summary and the recording)."""
 
     def __init__(self, slave):
         self.slave = slave
-
-    def setup(self, execution):
-        pass
-
-    def step_complete(self, t_ns, execution):
-        pass
-
-    def event(self, ev):
-        pass
 
     def finish(self, execution, error):
         s = self.slave

@@ -639,3 +639,17 @@ def test_failed_init_leaves_a_safe_tripped_core():
     for _ in range(3):
         lib.kaf_ctrl_step(state, ctypes.byref(inp), ctypes.byref(out))
         assert out.status == STATUS["TRIPPED"] | STATUS["TRIP_PARAM"] and list(out.pwm) == [0, 0, 0]
+
+
+def test_sine_mode_follows_eq17_like_the_torque_trajectory():
+    """The firmware's sine reference is the same eq. 17 as fmus/plant/trajectories.py."""
+    from fmus.plant.trajectories import sine_eq17
+    core = ControllerCore({"mode": 1, "n_cycles": 1, "check_encoder_stuck": 0, "check_tracking": 0})
+    # start exactly at eq. 17's t = 0 pose for theta and phi (which time the approach): no approach ramp
+    counts = [0, round(np.radians(15.0) / (2 * np.pi) * 800 * 7.5), 0, 0]
+    assert counts[1] == 250
+    q, _, _ = sine_eq17(np.arange(15000) * 1e-3)
+    for k in range(15000):
+        out = core.step(counts, [2068, 2068, 2068])
+        if k % 500 == 0:
+            np.testing.assert_allclose(out["ref"], q[k], atol=1e-12)

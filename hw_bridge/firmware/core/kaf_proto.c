@@ -417,6 +417,16 @@ static void error_text(KafBoard *b, uint8_t seq, uint32_t code, uint8_t request,
     send_error(b, seq, code, request, detail);
 }
 
+/* CONFIG and START need a HELLO with this board's layout hash first; else answer ERROR LAYOUT. */
+static int require_hello(KafBoard *b, const uint8_t *p)
+{
+    if (b->hash_ok) return 1;
+    error_text(b, p[1], KAF_ERR_LAYOUT, p[0], -1,
+               "no HELLO with this board's layout hash: the PC and the firmware were built "
+               "from different protocol layouts or parameter tables");
+    return 0;
+}
+
 static void send_stats(Wr *w, const KafBoardStats *s)
 {
     put_u32(w, s->last_tick);
@@ -477,12 +487,7 @@ static void on_config(KafBoard *b, const uint8_t *p, size_t n)
         error_text(b, p[1], KAF_ERR_STATE, p[0], -1, "CONFIG while a session runs: send STOP first");
         return;
     }
-    if (!b->hash_ok) {
-        error_text(b, p[1], KAF_ERR_LAYOUT, p[0], -1,
-                   "no HELLO with this board's layout hash: the PC and the firmware were built "
-                   "from different protocol layouts or parameter tables");
-        return;
-    }
+    if (!require_hello(b, p)) return;
     count = p[2];
     /* validate every entry first: a CONFIG frame applies all or nothing */
     for (k = 0; k < count; ++k) {
@@ -567,12 +572,7 @@ static void on_start(KafBoard *b, const uint8_t *p, size_t n, uint32_t now)
         }
         return;
     }
-    if (!b->hash_ok) {
-        error_text(b, p[1], KAF_ERR_LAYOUT, p[0], -1,
-                   "no HELLO with this board's layout hash: the PC and the firmware were built "
-                   "from different protocol layouts or parameter tables");
-        return;
-    }
+    if (!require_hello(b, p)) return;
     flags = p[2];
     if ((flags & ~(uint32_t)(KAF_START_PACED | KAF_START_BOARD_SENSORS)) != 0u ||
         ((flags & KAF_START_BOARD_SENSORS) != 0u && b->io.read_sensors == NULL)) {
