@@ -4,7 +4,9 @@ ctypes calls, the same quantisation C code) and by libcosimpy, all in this proce
 
 Targets (issue 4 / 5): the default 60 s session at least 50x faster than real time; the
 orchestrator's overhead over the minimal fmpy loop under 20 %; recording under 50 % extra.
-A second, stricter baseline calls the FMUs' C functions through raw ctypes.
+A second, stricter baseline calls the FMUs' C functions through raw ctypes. The orchestrator runs
+its C step kernel by default; the "Python steps" rows are the same sessions with the kernel off
+(``KAFSIM_STEP_KERNEL=0``), the reference implementation of the step order.
 Usage: python benchmarks/bench_cosim.py [--seconds 60] [--json FILE]
 """
 
@@ -27,7 +29,9 @@ J4 = ("theta", "phi", "alpha", "psi")
 J3 = ("theta", "phi", "alpha")
 
 
-def orchestrator_run(seconds, quantised=True, record=False):
+def orchestrator_run(seconds, quantised=True, record=False, kernel=True):
+    import os
+    os.environ["KAFSIM_STEP_KERNEL"] = "1" if kernel else "0"
     sc = load_scenario("paper-sim")
     if not quantised:
         sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False))
@@ -147,6 +151,9 @@ def main(argv=None):
         "orchestrator, quantised": lambda: orchestrator_run(args.seconds),
         "orchestrator, ideal": lambda: orchestrator_run(args.seconds, quantised=False),
         "orchestrator, quantised + MCAP recording": lambda: orchestrator_run(args.seconds, record=True),
+        "orchestrator, Python steps, quantised": lambda: orchestrator_run(args.seconds, kernel=False),
+        "orchestrator, Python steps, + MCAP recording": lambda: orchestrator_run(args.seconds, record=True,
+                                                                                   kernel=False),
         "minimal fmpy loop (2 FMUs, fmpy API)": lambda: fmpy_loop(fmus, args.seconds),
         "minimal fmpy/ctypes loop (2 FMUs)": lambda: minimal_loop(fmus, args.seconds),
         "libcosimpy, KafRig.ssp (3 FMUs)": lambda: libcosim_run(fmus, args.seconds),
@@ -162,9 +169,14 @@ def main(argv=None):
     orch = out["orchestrator, quantised"]["wall_s"] / out["orchestrator, quantised"]["steps"]
     rec = out["orchestrator, quantised + MCAP recording"]["wall_s"] / out["orchestrator, quantised + MCAP recording"]["steps"]
     fm = out["minimal fmpy loop (2 FMUs, fmpy API)"]["wall_s"] / out["minimal fmpy loop (2 FMUs, fmpy API)"]["steps"]
+    per = {k: v["wall_s"] / v["steps"] for k, v in out.items()}
+    pys, pyrec = per["orchestrator, Python steps, quantised"], per["orchestrator, Python steps, + MCAP recording"]
     ratios = {"orchestrator_overhead_over_minimal_fmpy_loop": orch / fm - 1.0,
               "orchestrator_overhead_over_minimal": orch / base - 1.0,
               "recording_extra": rec / orch - 1.0,
+              "python_steps_overhead_over_minimal_fmpy_loop": pys / fm - 1.0,
+              "python_steps_recording_extra": pyrec / pys - 1.0,
+              "kernel_speedup": pys / orch,
               "libcosim_over_orchestrator": (out["libcosimpy, KafRig.ssp (3 FMUs)"]["wall_s"]
                                              / out["libcosimpy, KafRig.ssp (3 FMUs)"]["steps"]) / orch}
     print(f"orchestrator overhead over the minimal fmpy loop: "
@@ -172,8 +184,13 @@ def main(argv=None):
     print(f"orchestrator overhead over the raw-ctypes loop (stricter): "
           f"{100 * ratios['orchestrator_overhead_over_minimal']:+.0f} %")
     print(f"recording costs: {100 * ratios['recording_extra']:+.0f} % (target < 50 %)")
+    print(f"  with Python steps: overhead over the minimal fmpy loop "
+          f"{100 * ratios['python_steps_overhead_over_minimal_fmpy_loop']:+.0f} %, recording "
+          f"{100 * ratios['python_steps_recording_extra']:+.0f} %; the step kernel is {ratios['kernel_speedup']:.2f}x faster")
     print(f"libcosimpy time per step / orchestrator's: {ratios['libcosim_over_orchestrator']:.2f}")
-    print(f"default session real-time factor: {out['orchestrator, quantised']['realtime_factor']:.1f} (target >= 50)")
+    print(f"default session real-time factor: {out['orchestrator, quantised']['realtime_factor']:.1f} without, "
+          f"{out['orchestrator, quantised + MCAP recording']['realtime_factor']:.1f} with the MCAP recording "
+          f"every `kafsim run` writes (target >= 50)")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": out, "ratios": ratios}, indent=2))
 

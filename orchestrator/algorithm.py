@@ -12,9 +12,22 @@ Step orders (docs/cosimulation.md):
 
 Modifiers installed by manipulators act on slave inputs (``slave.input``) or on the values of slave
 outputs as connections read them (``slave.output``: e.g. a biased sensor), as ``fn(value, t_ns)``.
+
+Blocks and the trace: :meth:`FixedStepAlgorithm.do_steps` runs up to ``n`` steps and returns their
+trace, one row per step laid out as, for each slave in slave order, [outputs at the start of the
+step | outputs at its end | inputs] (:meth:`trace_index`). A block ends early after a step that
+changed a watched output (:meth:`watch`), so observers that act on a change (a safety trip) see it
+at the step it happened. The steps are this module's Python code (the reference), or, when every
+slave is an FMU, every transform has a C twin and no modifier is installed, the C step kernel
+(:mod:`orchestrator.kernel`), which runs the same order with no Python call per step and gives
+bit-identical traces (tested).
 """
 
 from __future__ import annotations
+
+import os
+
+import numpy as np
 
 from orchestrator.errors import InputError
 from orchestrator.system import SystemStructure, split_name
@@ -32,10 +45,18 @@ def _getter(indices):
     return lambda seq: list(g(seq))
 
 ORDERS = ("firmware", "jacobi")
+#: trace regions of a slave, in row order
+REGIONS = ("before", "after", "input")
+#: ``KAFSIM_STEP_KERNEL=0`` in the environment: always step in Python (for comparisons)
+KERNEL_ENV = "KAFSIM_STEP_KERNEL"
 
 
 class FixedStepAlgorithm:
-    def __init__(self, system: SystemStructure, order: str = "firmware", slave_order: list[str] | None = None):
+    """``use_kernel``: None (default) uses the C step kernel where it applies (unless
+    ``KAFSIM_STEP_KERNEL=0``); False always steps in Python; True requires the kernel."""
+
+    def __init__(self, system: SystemStructure, order: str = "firmware", slave_order: list[str] | None = None,
+                 use_kernel: bool | None = None):
         if order not in ORDERS:
             raise InputError("order", order, " or ".join(ORDERS))
         system.check()
@@ -49,6 +70,14 @@ class FixedStepAlgorithm:
         self.before: dict[str, list] = {}       # outputs at the start of the current step
         self._in_mods: dict[str, dict[int, object]] = {}
         self._out_mods: dict[tuple[str, int], object] = {}
+        self._require_kernel = use_kernel is True
+        if use_kernel is None:
+            use_kernel = os.environ.get(KERNEL_ENV, "1") != "0"
+        self.use_kernel = use_kernel
+        self._kernel = None
+        self._watch: list[tuple[str, int]] = []
+        self.failure: BaseException | None = None
+        self.kernel_steps = 0          # steps run by the C kernel (the rest ran in Python)
 
     # ---------------------------------------------------------------- set-up
     def setup(self, start_ns: int) -> None:
@@ -88,6 +117,18 @@ class FixedStepAlgorithm:
         # bound methods, once: the step loop does no attribute lookups
         self._calls = [(name, self.inputs[name], slaves.set_inputs, slaves.step, slaves.get_outputs)
                        for name, slaves in ((n, sysm.slaves[n]) for n in self.slave_order)]
+        # the trace row: per slave [before | after | inputs]
+        self._offsets, off = {}, 0
+        for name in self.slave_order:
+            n_out, n_in = len(self.output_names[name]), len(self.input_names[name])
+            self._offsets[name] = (off, off + n_out, off + 2 * n_out)
+            off += 2 * n_out + n_in
+        self.width = off
+        self._trace = np.zeros((1, self.width))
+        self._kernel = None
+        self.failure = None
+        if self._require_kernel and self._kernel_parts() is None:
+            raise InputError("step kernel", "required", "a system of FMUs whose transforms have C twins")
 
     @staticmethod
     def _start(info):
@@ -159,6 +200,127 @@ class FixedStepAlgorithm:
             for name, ins, set_inputs, step, get_outputs in self._calls:
                 outputs[name] = get_outputs()
             self._transfer_all(t_ns + dt_ns)
+
+    # ---------------------------------------------------------------- blocks
+    def trace_index(self, qualified: str, region: str) -> int:
+        """Column of ``slave.var`` in a trace row: ``region`` "before"/"after" (an output at the
+        start/end of the step) or "input"."""
+        if region == "input":
+            slave, i = self.input_ref(qualified)
+        else:
+            slave, i = self.output_ref(qualified)
+        return self._offsets[slave][REGIONS.index(region)] + i
+
+    def watch(self, qualified: str) -> None:
+        """End a block after any step that changes output ``slave.var``."""
+        ref = self.output_ref(qualified)
+        if ref not in self._watch:
+            self._watch.append(ref)
+            self._kernel = None
+
+    def do_steps(self, t_ns: int, dt_ns: int, n: int) -> np.ndarray:
+        """Run up to ``n`` steps from ``t_ns``; return their trace rows (a view, valid until the
+        next call). Fewer rows: a watched output changed in the last one, or a step failed
+        (:attr:`failure` holds the error; the rows are the steps before it)."""
+        self.failure = None
+        if len(self._trace) < n:
+            self._trace = np.zeros((n, self.width))
+        if self.use_kernel and not self._out_mods and not any(self._in_mods.values()):
+            kernel = self._kernel or self._build_kernel()
+            if kernel is not None:
+                return self._kernel_steps(kernel, t_ns, dt_ns, n)
+        return self._python_steps(t_ns, dt_ns, n)
+
+    def _row(self, buf) -> None:
+        for name in self.slave_order:
+            b, a, i = self._offsets[name]
+            buf[b:a] = self.before[name]
+            buf[a:i] = self.outputs[name]
+            buf[i:i + len(self.inputs[name])] = self.inputs[name]
+
+    def _python_steps(self, t_ns, dt_ns, n):
+        trace, watch = self._trace, self._watch
+        for k in range(n):
+            try:
+                self.do_step(t_ns + k * dt_ns, dt_ns)
+            except Exception as exc:    # handed to the execution with the rows before it
+                self.failure = exc
+                return trace[:k]
+            self._row(trace[k])
+            for s, i in watch:
+                if self.outputs[s][i] != self.before[s][i]:
+                    return trace[:k + 1]
+        return trace[:n]
+
+    def _kernel_parts(self):
+        """Per slave (handle, inputs, outputs) and per connection the C transform, or None if
+        the kernel cannot run this system."""
+        parts = []
+        for name in self.slave_order:
+            get = getattr(self.system.slaves[name], "kernel_slave", None)
+            if get is None:
+                return None
+            parts.append(get())
+        fns = []
+        for c in self.system.connections:
+            fn = c.transform.kernel_function() if c.transform is not None else None
+            if c.transform is not None and fn is None:
+                return None
+            fns.append(fn)
+        return parts, fns
+
+    def _build_kernel(self):
+        from orchestrator.kernel import StepKernel
+        got = self._kernel_parts()
+        if got is None:
+            self.use_kernel = False
+            return None
+        parts, fns = got
+        slaves = []
+        for name, (handle, ins, outs) in zip(self.slave_order, parts):
+            b, a, i = self._offsets[name]
+            slaves.append((handle, {t: (vr, [i + p for p in pos]) for t, (vr, pos) in ins.items()},
+                           {t: (vr, [a + p for p in pos]) for t, (vr, pos) in outs.items()},
+                           b, a, len(self.output_names[name])))
+        conns = []
+        for c, fn in zip(self.system.connections, fns):
+            src = [self.trace_index(q, "after") for q in c.sources]
+            dst = [self.trace_index(q, "input") for q in c.targets]
+            conns.append((self.slave_order.index(split_name(c.targets[0])[0]), src, dst, fn))
+        watch = [self._offsets[s][1] + i for s, i in self._watch]
+        self._kernel = StepKernel(slaves, conns, self.width, self.order == "jacobi", watch, len(self._trace))
+        self._conv = {name: [float if self.system.slaves[name].variables()[v].type == "Real" else int
+                             for v in self.output_names[name]] for name in self.slave_order}
+        self._in_conv = {name: [float if self.system.slaves[name].variables()[v].type == "Real" else int
+                                for v in self.input_names[name]] for name in self.slave_order}
+        return self._kernel
+
+    def _kernel_steps(self, kernel, t_ns, dt_ns, n):
+        row = kernel.row
+        self._row(row)
+        res = kernel.run(t_ns, dt_ns, n)
+        m = res.steps
+        self.kernel_steps += m
+        # the Python view of the state, as if the Python steps had run
+        for name in self.slave_order:
+            b, a, i = self._offsets[name]
+            conv, iconv = self._conv[name], self._in_conv[name]
+            self.before[name] = [f(x) for f, x in zip(conv, row[b:a].tolist())]
+            self.outputs[name] = [f(x) for f, x in zip(conv, row[a:i].tolist())]
+            self.inputs[name][:] = [f(x) for f, x in zip(iconv, row[i:i + len(iconv)].tolist())]
+            setter = getattr(self.system.slaves[name], "inputs_set_elsewhere", None)
+            if setter:
+                setter()
+        if res.status:
+            name = self.slave_order[res.slave]
+            what = {0: f"fmi2Set{('Real', 'Integer', 'Boolean')[res.type]}",
+                    1: f"fmi2DoStep at t = {(t_ns + m * dt_ns) * 1e-9:.6f} s",
+                    2: f"fmi2Get{('Real', 'Integer', 'Boolean')[res.type]}"}[res.call]
+            try:
+                self.system.slaves[name].fail(what, res.status)
+            except Exception as exc:
+                self.failure = exc
+        return kernel.trace[:m]
 
     def terminate(self) -> None:
         for s in self.system.slaves.values():

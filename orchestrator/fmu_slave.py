@@ -177,6 +177,27 @@ class FmuSlave:
                     out[i] = buf[j]
         return out
 
+    # ------------------------------------------------------- the step kernel's view
+    def kernel_slave(self):
+        """``(handle, inputs, outputs)`` for :mod:`orchestrator.kernel`: the component and the
+        addresses of its fmi2 functions, and per type the value references and bound positions."""
+        dll = self._fmu.dll
+        comp = self._c.value if hasattr(self._c, "value") else self._c
+        handle = {"component": comp}
+        for f in ("fmi2DoStep", "fmi2SetReal", "fmi2GetReal", "fmi2SetInteger", "fmi2GetInteger",
+                  "fmi2SetBoolean", "fmi2GetBoolean"):
+            handle[f] = ctypes.cast(getattr(dll, f), ctypes.c_void_p).value
+        groups = lambda gs: {g.type: (list(g.vr), list(g.positions)) for g in gs}   # noqa: E731
+        return handle, groups(self._in), groups(self._out)
+
+    def inputs_set_elsewhere(self) -> None:
+        """The kernel set this FMU's inputs: forget what :meth:`set_inputs` last sent."""
+        self._last_in = [None] * len(self._in)
+
+    def fail(self, what: str, status: int):
+        """Raise the :class:`SlaveError` of a failed call made on this FMU by the kernel."""
+        self._fail(what, status)
+
     def terminate(self) -> None:
         try:
             if self._fmu is not None:

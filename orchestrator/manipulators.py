@@ -76,6 +76,11 @@ class FaultInjector(Manipulator):
         self._pending = [(round(f.t_s * 1e9), f) for f in self.faults]
         self._active = []
 
+    def next_action_ns(self, t_ns):
+        times = [t for t, _ in self._pending] + [t for t, _ in self._active]
+        later = [t for t in times if t > t_ns]
+        return min(later) if later else t_ns    # nothing left to do: no limit on the block
+
     def step_commencing(self, t_ns, execution):
         alg = execution.algorithm
         while self._pending and self._pending[0][0] <= t_ns:

@@ -53,61 +53,57 @@ def status_text(word: int) -> str:
 
 
 class RowObserver(Observer):
-    """Builds the record row of each tick (a tuple, columns :data:`RECORD_COLUMNS`) and hands it to
-    its sinks (``sink(t_ns, row)``)."""
+    """Builds the record rows of each block of ticks (an ``(n, len(RECORD_COLUMNS))`` array) and
+    hands them to its sinks (``sink(t_ns, rows)``, ``t_ns`` the ``(n,)`` int64 tick times)."""
 
     def __init__(self, sinks, plant: str = "plant", controller: str = "controller"):
         self.sinks = list(sinks)
         self.plant, self.controller = plant, controller
 
     def setup(self, execution):
-        from operator import itemgetter
         alg = execution.algorithm
         p, c = self.plant, self.controller
-        # one flat list per tick: plant outputs (sampled), controller outputs, plant inputs, controller inputs
-        offsets = {"p": 0, "c": len(alg.before[p]), "pi": len(alg.before[p]) + len(alg.outputs[c])}
-        offsets["ci"] = offsets["pi"] + len(alg.inputs[p])
-        idx = []
-        for where, var in COLUMN_SOURCES.values():
-            slave = p if where.startswith("p") else c
-            ref = alg.output_ref if where in ("p", "c") else alg.input_ref
-            idx.append(offsets[where] + ref(f"{slave}.{var}")[1])
-        self._get = itemgetter(*idx)
+        region = {"p": (p, "before"), "c": (c, "after"), "pi": (p, "input"), "ci": (c, "input")}
+        self._cols = np.array([alg.trace_index(f"{region[where][0]}.{var}", region[where][1])
+                               for where, var in COLUMN_SOURCES.values()])
 
-    def step_complete(self, t_ns, execution):
-        alg = execution.algorithm
-        row = self._get(alg.before[self.plant] + alg.outputs[self.controller] + alg.inputs[self.plant]
-                        + alg.inputs[self.controller])
+    def steps_complete(self, t_ns, dt_ns, trace, execution):
+        rows = trace[:, self._cols]
+        t = t_ns + dt_ns * np.arange(len(rows), dtype=np.int64)
         for sink in self.sinks:
-            sink(t_ns, row)
+            sink(t, rows)
 
 
 class MemoryLog:
     """A sink that keeps every row; ``data`` is the (n, columns) array of all of them."""
 
     def __init__(self, capacity: int = 0):
-        self._rows: list = []
+        self._blocks: list = []
         self._t: list = []
+        self._n = 0
         self._data = None
 
-    def __call__(self, t_ns, row):
-        self._rows.append(row)
-        self._t.append(t_ns)
+    def __call__(self, t_ns, rows):
+        rows = np.asarray(rows, dtype=float).reshape(-1, len(RECORD_COLUMNS))
+        self._blocks.append(rows.copy())
+        self._t.append(np.asarray(t_ns, dtype=np.int64).reshape(-1).copy())
+        self._n += len(rows)
         self._data = None
 
     @property
     def n(self) -> int:
-        return len(self._rows)
+        return self._n
 
     @property
     def data(self):
         if self._data is None:
-            self._data = np.array(self._rows, dtype=float).reshape(len(self._rows), len(RECORD_COLUMNS))
+            self._data = (np.concatenate(self._blocks) if self._blocks else np.zeros((0, len(RECORD_COLUMNS))))
+            self._blocks = [self._data]
         return self._data
 
     @property
     def t_ns(self):
-        return np.array(self._t, dtype=np.int64)
+        return np.concatenate(self._t) if self._t else np.zeros(0, dtype=np.int64)
 
     def column(self, name: str) -> np.ndarray:
         return self.data[:, RECORD_COLUMNS.index(name)]
@@ -127,18 +123,24 @@ class SessionMonitor(Observer):
         self.trip_text = ""
 
     def setup(self, execution):
-        from operator import itemgetter
         alg = execution.algorithm
-        c = self.controller
-        self._get = itemgetter(*[alg.output_ref(f"{c}.{v}")[1] for v in ("status", "phase", "cycle")])
+        names = [f"{self.controller}.{v}" for v in ("status", "phase", "cycle")]
+        for n in names:
+            alg.watch(n)          # a block ends at a change: the trip is seen at its own tick
+        self._cols = [alg.trace_index(n, "after") for n in names]
         self._last = None
         execution.log(execution.start_ns, "INFO", "session start")
 
-    def step_complete(self, t_ns, execution):
-        now = self._get(execution.algorithm.outputs[self.controller])
-        if now == self._last:
-            return
-        status, phase, cycle = (int(v) for v in now)
+    def steps_complete(self, t_ns, dt_ns, trace, execution):
+        vals = trace[:, self._cols]
+        prev = np.empty_like(vals)
+        prev[0] = self._last if self._last is not None else np.nan
+        prev[1:] = vals[:-1]
+        for i in np.flatnonzero((vals != prev).any(axis=1)):
+            self._change(t_ns + int(i) * dt_ns, tuple(int(v) for v in vals[i]), execution)
+
+    def _change(self, t_ns, now, execution):
+        status, phase, cycle = now
         last = self._last
         if last is None or phase != last[1] or cycle != last[2]:
             if phase == 3:
@@ -167,8 +169,8 @@ class ProgressObserver(Observer):
     def __init__(self, advance, every: int = 500):
         self.advance, self.every, self._k = advance, every, 0
 
-    def step_complete(self, t_ns, execution):
-        self._k += 1
-        if self._k == self.every:
-            self.advance(self.every)
+    def steps_complete(self, t_ns, dt_ns, trace, execution):
+        self._k += len(trace)
+        if self._k >= self.every:
+            self.advance(self._k)
             self._k = 0

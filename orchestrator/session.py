@@ -148,7 +148,7 @@ class SessionResult:
 
 def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = "fmu", duration_s: float | None = None,
                 recorder=None, progress=None) -> SessionResult:
-    """Run ``sc``. ``recorder``: an object with ``record(t_ns, row)``, ``log(t_ns, level, text)`` and
+    """Run ``sc``. ``recorder``: an object with ``record_block(t_ns, rows)``, ``log(t_ns, level, text)`` and
     ``close()`` (the MCAP session recorder); ``progress``: ``advance(n_ticks)`` callback."""
     from fmus.rig import DEFAULT_OUT, build_all
     fmu_dir = Path(fmu_dir or DEFAULT_OUT)
@@ -162,7 +162,7 @@ def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = 
     log = MemoryLog(capacity=n_steps + 1)
     sinks = [log]
     if recorder is not None:
-        sinks.append(recorder.record)
+        sinks.append(recorder.record_block)
     monitor = SessionMonitor()
     ex.add_observer(monitor)
     ex.add_observer(RowObserver(sinks))

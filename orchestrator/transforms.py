@@ -28,6 +28,12 @@ class Transform:
     def apply(self, values: list) -> list:  # pragma: no cover - interface
         raise NotImplementedError
 
+    def kernel_function(self):
+        """``(fn, ctx)`` C addresses of the same map for the step kernel
+        (``void fn(void *ctx, const double *in, double *out)``), or None: then the algorithm steps
+        in Python."""
+        return None
+
 
 @dataclass(frozen=True)
 class QuantisationConfig:
@@ -71,6 +77,9 @@ class SensorSampling(Transform):
     def apply(self, values):
         return self.board.sample7(values)
 
+    def kernel_function(self):
+        return self.board.kernel_transforms()["sample"]
+
 
 class PwmToDuty(Transform):
     """3 signed PWM commands -> 3 duties in [-1, 1]."""
@@ -81,3 +90,6 @@ class PwmToDuty(Transform):
     def __init__(self, board: BoardIO):
         self.board = board
         self.apply = board.actuate
+
+    def kernel_function(self):
+        return self.board.kernel_transforms()["actuate"]

@@ -158,3 +158,74 @@ def test_a_failing_slave_stops_the_run_records_the_error_and_terminates_all():
     assert isinstance(res.error, SlaveError) and res.steps == 3
     assert ex.events[-1].level == "ERROR" and "link lost" in ex.events[-1].text
     assert a.calls[-1][0] == "terminate" and b.calls[-1][0] == "terminate"
+
+
+class Blocks(Observer):
+    def setup(self, ex):
+        self.blocks = []
+
+    def steps_complete(self, t_ns, dt_ns, trace, ex):
+        self.blocks.append((t_ns, len(trace)))
+
+
+def test_blocks_respect_the_longest_block_and_the_manipulators_next_action():
+    from orchestrator.execution import Manipulator
+
+    class At(Manipulator):
+        def __init__(self, times):
+            self.times, self.calls = times, []
+
+        def step_commencing(self, t_ns, ex):
+            self.calls.append(t_ns)
+
+        def next_action_ns(self, t_ns):
+            later = [t for t in self.times if t > t_ns]
+            return later[0] if later else t_ns
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
+    ex.max_block_ns = 10_000_000
+    obs, man = Blocks(), At([3_500_000, 25_000_000])
+    ex.add_observer(obs)
+    ex.add_manipulator(man)
+    res = ex.run(40)
+    assert res.steps == 40
+    # 3.5 ms falls between ticks: the block before it ends at 3 ms, the next starts at 4 ms
+    assert obs.blocks == [(0, 4), (4_000_000, 10), (14_000_000, 10), (24_000_000, 1), (25_000_000, 10),
+                          (35_000_000, 5)]
+    assert man.calls == [t for t, _ in obs.blocks]
+    # blocks change nothing about the result: the same as one-step blocks
+    s2, p2, c2 = loop_system()
+    Execution(FixedStepAlgorithm(s2, "firmware", ["controller", "plant"]), 1_000_000).run(40)
+    assert c.state["seen"] == c2.state["seen"] and p.state["x"] == p2.state["x"]
+
+
+def test_a_stop_request_ends_the_block_at_the_requested_tick():
+    class StopAt(Observer):
+        def steps_complete(self, t_ns, dt_ns, trace, ex):
+            ex.request_stop(7_000_000, "enough")
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
+    ex.max_block_ns = 5_000_000
+    obs = Blocks()
+    ex.add_observer(StopAt())
+    ex.add_observer(obs)
+    res = ex.run(100)
+    assert res.steps == 8 and res.stop_reason == "enough" and res.t_end_ns == 8_000_000
+    assert obs.blocks == [(0, 5), (5_000_000, 3)]
+
+
+def test_a_per_step_observer_gets_one_step_blocks():
+    class Old(Observer):
+        def setup(self, ex):
+            self.t = []
+
+        def step_complete(self, t_ns, ex):
+            self.t.append(t_ns)
+    s, p, c = loop_system()
+    ex = Execution(FixedStepAlgorithm(s, "firmware", ["controller", "plant"]), 1_000_000)
+    old, obs = Old(), Blocks()
+    ex.add_observer(old)
+    ex.add_observer(obs)
+    ex.run(7)
+    assert old.t == [k * 1_000_000 for k in range(7)]
+    assert obs.blocks == [(k * 1_000_000, 1) for k in range(7)]

@@ -22,7 +22,7 @@ from orchestrator.recording.reader import read_recording
 from tests.cli_helpers import REPO, kafsim
 from tests.test_recording_support import rerun_cli, rrd_chunks, rrd_max_time_ns, synthetic_rows
 
-FLUSH_NS = 100_000_000
+LOSS_BOUND_NS = 100_000_000       # the promise of docs/recording.md (flush interval 80 ms + chunk in flight)
 
 CHILD = r"""
 import mmap, struct, sys, time
@@ -83,7 +83,7 @@ def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, kill_after_ns):
     assert np.array_equal(meas.t_ns, t_ns[:n])                       # a clean prefix, nothing reordered
     assert meas.position.tobytes() == np.ascontiguousarray(rows[:n, 4:8]).tobytes()
     recovered_end = int(meas.t_ns[-1])
-    assert last_ns - recovered_end <= FLUSH_NS, (last_ns, recovered_end)
+    assert last_ns - recovered_end <= LOSS_BOUND_NS, (last_ns, recovered_end)
     assert recovered_end <= last_ns
     assert [e.text for e in rec.events()] == ["start"]
     assert rec.metadata["kafsim"]["test"] == "sigkill"
@@ -93,4 +93,4 @@ def test_sigkill_loses_at_most_the_last_100_ms(tmp_path, kill_after_ns):
     conv = rerun_cli("mcap", "convert", path, "-o", rrd, "--timeline-type", "duration", "--recover")
     assert conv.returncode == 0, conv.stderr
     rerun_end = rrd_max_time_ns(rrd_chunks(rrd), "/joint_states/measured/position")
-    assert rerun_end is not None and last_ns - rerun_end <= FLUSH_NS, (last_ns, rerun_end)
+    assert rerun_end is not None and last_ns - rerun_end <= LOSS_BOUND_NS, (last_ns, rerun_end)

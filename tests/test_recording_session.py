@@ -238,3 +238,63 @@ def test_every_cut_point_recovers_a_prefix(tmp_path):
         src.unlink()
         rep.output.unlink()
     assert tried >= 20
+
+
+def test_record_block_stores_the_same_as_record_row_by_row(tmp_path):
+    t_ns, rows = synthetic_rows(2500)
+    paths = {}
+    for how in ("rows", "blocks"):
+        p = tmp_path / f"{how}.mcap"
+        rec = SessionRecorder(p, scenario_name="b", tick_ns=TICK_NS, z_B=Z_B, metadata={})
+        rec.log(1_500_000, "INFO", "an event mid-chunk")
+        if how == "rows":
+            for i in range(len(t_ns)):
+                rec.record(int(t_ns[i]), rows[i])
+        else:
+            for a, b in ((0, 1), (1, 50), (50, 51), (51, 400), (400, 2500)):   # blocks across chunk edges
+                rec.record_block(t_ns[a:b], rows[a:b])
+        rec.close()
+        paths[how] = p
+    from mcap.reader import make_reader
+
+    def content(p):
+        with open(p, "rb") as f:
+            r = make_reader(f)
+            msgs = [(c.topic, m.log_time, m.sequence, m.data) for _, c, m in r.iter_messages(log_time_order=False)]
+            return msgs, len(r.get_summary().chunk_indexes)
+    (ma, ca), (mb, cb) = content(paths["rows"]), content(paths["blocks"])
+    assert len(ma) > 10 * 2500 and ma == mb and ca == cb
+    rec = SessionRecorder(tmp_path / "bad.mcap", scenario_name="b", tick_ns=TICK_NS, z_B=Z_B, metadata={})
+    with pytest.raises(ValueError, match="back in time"):
+        rec.record_block(t_ns[5:2:-1], rows[2:5])
+    with pytest.raises(ValueError, match="shape"):
+        rec.record_block(t_ns[:3], rows[:2])
+    rec.close()
+
+
+def test_background_writer_gives_the_same_bytes_and_reports_its_errors(tmp_path):
+    from orchestrator.recording.writer import McapWriter, RecordGroup, message_record
+
+    def write(path, background):
+        w = McapWriter(path, background=background)
+        sid = w.add_schema("s", "ros2msg", b"float64 x")
+        a, b = w.add_channel("/a", sid), w.add_channel("/b", sid)
+        g = RecordGroup([(a, b"\x00\x01\x00\x00" + bytes(8)), (b, b"\x00\x01\x00\x00" + bytes(8))], 100)
+        x = g.field(0, 4, "<f8", 1)
+        for chunk in range(30):
+            t = np.arange(100, dtype=np.int64) * 1_000_000 + chunk * 100_000_000
+            g.set_times(100, t)
+            x[:, 0] = np.sin(t * 1e-9)
+            w.write_chunk([("rows", g, t, 0, 50), ("record", b, int(t[50]), message_record(b, 0, int(t[50]), 0, b"e")),
+                           ("rows", g, t, 50, 100)], flush=True)
+        w.close()
+        return path.read_bytes()
+    assert write(tmp_path / "fg.mcap", False) == write(tmp_path / "bg.mcap", True)
+
+    w = McapWriter(tmp_path / "err.mcap", background=True)
+    w.write_records_chunk(b"\x05", {1: (np.array([0], np.uint64), np.array([0], np.uint64))})
+    w._f.close()                                   # the next chunk's write fails on the writer thread
+    w.write_records_chunk(b"\x05", {1: (np.array([0], np.uint64), np.array([0], np.uint64))})
+    with pytest.raises(ValueError):
+        w.drain()
+    w.abort()

@@ -29,6 +29,11 @@ class KafRng(ctypes.Structure):
     _fields_ = [("s", ctypes.c_uint64)]
 
 
+class KafBoardIOCtx(ctypes.Structure):
+    """The context of the board-IO connection transforms of the step kernel."""
+    _fields_ = [("params", ctypes.POINTER(KafBoardIOParams)), ("rng", ctypes.POINTER(KafRng))]
+
+
 @lru_cache(maxsize=1)
 def lib() -> ctypes.CDLL:
     so = load_library("kafboardio", BOARD_IO_SOURCES, [SRC_DIR])
@@ -100,6 +105,16 @@ class BoardIO:
         self._in7[:] = values
         self._sample(self._pp, self._rp, self._in7, self._sv7, self._out7, self._codes7)
         return self._out7[:]
+
+    def kernel_transforms(self):
+        """``{"sample": (fn, ctx), "actuate": (fn, ctx)}``: C addresses of the same two stages for the
+        orchestrator's step kernel (sharing this object's parameters and noise generator)."""
+        if not hasattr(self, "_kctx"):
+            self._kctx = KafBoardIOCtx(ctypes.pointer(self.params), ctypes.pointer(self._rng))
+        ctx = ctypes.addressof(self._kctx)
+        addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value   # noqa: E731
+        return {"sample": (addr(self._lib.kaf_board_io_sample_transform), ctx),
+                "actuate": (addr(self._lib.kaf_board_io_actuate_transform), ctx)}
 
     def actuate(self, pwm):
         """PWM duties[3] for signed PWM commands[3]."""

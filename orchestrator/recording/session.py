@@ -1,11 +1,13 @@
 """Record one co-simulation session to an MCAP file that Rerun shows as plots, events and a 3D leg.
 
-The orchestrator calls :meth:`SessionRecorder.record` once per controller tick with one row of
-:data:`RECORD_COLUMNS` (SI units: rad, rad/s, N m, V, A; counts and codes as whole numbers) and
-:meth:`SessionRecorder.log` for events. ``record`` only copies the row into a preallocated block;
-when the block spans the flush interval (100 ms of simulated time by default) it is encoded with
-numpy (:class:`orchestrator.recording.writer.RecordGroup`), written as one MCAP chunk and flushed
-to the OS, so a killed process loses at most the last flush interval.
+The orchestrator calls :meth:`SessionRecorder.record_block` once per block of controller ticks
+(or :meth:`SessionRecorder.record` per tick) with rows of :data:`RECORD_COLUMNS` (SI units: rad,
+rad/s, N m, V, A; counts and codes as whole numbers) and :meth:`SessionRecorder.log` for events.
+Recording only copies rows into a preallocated block; when the block spans the flush interval
+(80 ms of simulated time by default) it is encoded with numpy
+(:class:`orchestrator.recording.writer.RecordGroup`) and handed to the writer thread, which
+compresses it, writes it as one MCAP chunk and flushes it to the OS. A killed process loses at
+most the flush interval plus the chunk in flight (< 100 ms, tested).
 
 Topics (ROS 2 CDR messages, ``ros2msg`` schemas) are listed in :data:`TOPICS` and in
 ``docs/recording.md``. Every time is simulation time in ns from 0: log time = publish time =
@@ -134,7 +136,7 @@ class SessionRecorder:
 
     def __init__(self, path: str | Path, *, scenario_name: str, tick_ns: int, z_B: float,
                  metadata: dict[str, str], scenario_text: str | None = None,
-                 scenario_filename: str | None = None, flush_interval_ns: int = 100_000_000,
+                 scenario_filename: str | None = None, flush_interval_ns: int = 80_000_000,
                  compression: str = "lz4"):
         if int(tick_ns) != tick_ns or tick_ns <= 0:
             raise ValueError(f"tick_ns = {tick_ns!r}: a whole number of ns > 0")
@@ -146,7 +148,7 @@ class SessionRecorder:
         urdf = robot_urdf(self.z_B)                    # also checks z_B
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._w = w = McapWriter(self.path, compression=compression, profile="ros2",
-                                 library="kafsim recorder")
+                                 library="kafsim recorder", background=True)
         self.wall_clock_start = _iso_utc_now()
         meta = {"scenario_name": scenario_name, "tick_ns": str(self.tick_ns), "z_B_m": repr(self.z_B),
                 "wall_clock_start": self.wall_clock_start, "host": socket.gethostname(),
@@ -230,6 +232,7 @@ class SessionRecorder:
     @property
     def message_count(self) -> int:
         """Messages written to the file so far (held rows not included)."""
+        self._w.drain()
         return sum(self._w.message_counts.values())
 
     def record(self, t_ns: int, row: np.ndarray) -> None:
@@ -258,6 +261,44 @@ class SessionRecorder:
         if n == self._cap:
             self._write_block()
 
+    def record_block(self, t_ns: np.ndarray, rows: np.ndarray) -> None:
+        """Store consecutive ticks at once: the same as :meth:`record` for each row in turn.
+
+        Parameters
+        ----------
+        t_ns : (n,) int array
+            Simulation times, ns, not decreasing.
+        rows : (n, len(RECORD_COLUMNS)) array
+        """
+        t_ns = np.asarray(t_ns, dtype=np.int64)
+        rows = np.asarray(rows, dtype=float)
+        if rows.shape != (len(t_ns), len(RECORD_COLUMNS)):
+            raise ValueError(f"rows of shape {rows.shape}: ({len(t_ns)}, {len(RECORD_COLUMNS)}) expected")
+        if self._closed:
+            raise ValueError(f"{self.path} is closed")
+        if len(t_ns) and (t_ns[0] < self._t_last or np.any(np.diff(t_ns) < 0)):
+            raise ValueError(f"t_ns goes back in time (last {self._t_last})")
+        i = 0
+        while i < len(t_ns):
+            n = self._n
+            if n and t_ns[i] - self._t0 >= self.flush_interval_ns:
+                self._write_block()
+                n = 0
+            t0 = t_ns[i] if n == 0 else self._t0
+            # rows that fit: the buffer's room, and times within the flush interval of the block start
+            room = min(self._cap - n, len(t_ns) - i)
+            m = int(np.searchsorted(t_ns[i:i + room], t0 + self.flush_interval_ns, side="left"))
+            m = max(1, m)
+            self._rows[n:n + m] = rows[i:i + m]
+            self._t[n:n + m] = t_ns[i:i + m]
+            if n == 0:
+                self._t0 = int(t_ns[i])
+            self._t_last = int(t_ns[i + m - 1])
+            self._n = n = n + m
+            i += m
+            if n == self._cap:
+                self._write_block()
+
     def log(self, t_ns: int, level: str, text: str) -> None:
         """Publish an event on ``/rosout`` (``level`` DEBUG, INFO, WARN, ERROR or FATAL)."""
         if level not in cdr.LOG_LEVELS:
@@ -273,6 +314,7 @@ class SessionRecorder:
     def flush(self) -> None:
         """Write the rows and events held so far as a chunk and hand it to the OS."""
         self._write_block(final=True)
+        self._w.drain()
 
     def close(self) -> Path:
         """Write what is held, the summary section and the footer; return the path."""
@@ -297,11 +339,24 @@ class SessionRecorder:
 
     # ------------------------------------------------------------------ encoding
     def _write_block(self, final: bool = False) -> None:
+        """Hand the held rows and the events up to their end to the writer thread (copies)."""
         n = self._n
-        t = self._t[:n]
+        t, rows = self._t[:n].copy(), self._rows[:n].copy()
+        t_end = int(t[-1]) if n else None
+        events, keep = [], []
+        for ev in self._pending:
+            (events if final or (t_end is not None and ev[0] <= t_end) else keep).append(ev)
+        self._pending = keep
+        self._rows_total += n
+        self._n = 0
+        if n or events:
+            self._w.submit(self._encode_block, t, rows, events)
+
+    def _encode_block(self, t: np.ndarray, rows: np.ndarray, events: list) -> None:
+        """Encode rows and events as one chunk and write it (on the writer thread)."""
+        n = len(t)
         parts = []
         if n:
-            rows = self._rows[:n]
             g = self._tick
             g.set_times(n, t)
             sec = t // 1_000_000_000
@@ -332,19 +387,11 @@ class SessionRecorder:
                     view[:m] = quat[:, i, :]
             # where each extra record goes: after row r (position r + 1), or at 0
             extras = [(int(r) + 1, 0, j) for j, r in enumerate(tf_rows)]
-            t_end = int(t[-1])
         else:
-            extras, t_end, m = [], None, 0
-        keep = []
-        for k, (tl, cid, rec) in enumerate(self._pending):
-            if final or (t_end is not None and tl <= t_end):
-                pos = int(np.searchsorted(t, tl, side="left")) if n else 0
-                extras.append((pos, 1 + k, (cid, tl, rec)))
-            else:
-                keep.append((tl, cid, rec))
-        self._pending = keep
-        if not n and not extras:
-            return
+            extras = []
+        for k, (tl, cid, rec) in enumerate(events):
+            pos = int(np.searchsorted(t, tl, side="left")) if n else 0
+            extras.append((pos, 1 + k, (cid, tl, rec)))
         extras.sort(key=lambda e: (e[0], e[1]))
         r = 0
         for pos, kind, what in extras:
@@ -357,7 +404,4 @@ class SessionRecorder:
                 parts.append(("record",) + what)
         if r < n:
             parts.append(("rows", self._tick, t, r, n))
-        self._w.write_chunk(parts)
-        self._w.flush()
-        self._rows_total += n
-        self._n = 0
+        self._w.write_chunk(parts, flush=True)

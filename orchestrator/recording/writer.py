@@ -20,12 +20,21 @@ variable fields (sequence, times, stamps, float64 values) are assigned, column b
 numpy views. :meth:`McapWriter.write_chunk` joins row ranges of groups and single records into
 one chunk in log-time order, builds the message indexes from the known offsets, compresses
 (``"lz4"`` frame or ``""`` none) and writes.
+
+With ``background=True`` the CRC, compression and file writes of chunks happen on one writer
+thread, in order (the file is byte-identical to a foreground write). The caller's thread keeps
+only the joining of records, so a session's step kernel (which releases the GIL) and the writer
+run on two cores at once. At most two chunks wait; :meth:`McapWriter.drain` waits for them, and
+every other record, :meth:`flush` and :meth:`close` drain first. A writer-thread error is raised
+by the next call.
 """
 
 from __future__ import annotations
 
 import os
+import queue
 import struct
+import threading
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -173,10 +182,12 @@ class McapWriter:
         Header library string.
     chunk_crc : bool
         Store the CRC-32 of each chunk's uncompressed records (readers check it).
+    background : bool
+        Compress and write chunks on a writer thread (see the module docstring).
     """
 
     def __init__(self, path: str | Path, *, compression: str = "lz4", profile: str = "ros2",
-                 library: str = "kafsim", chunk_crc: bool = True):
+                 library: str = "kafsim", chunk_crc: bool = True, background: bool = False):
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression = {compression!r}: one of {COMPRESSIONS}")
         if compression == "lz4":
@@ -198,8 +209,49 @@ class McapWriter:
         self.chunk_count = 0
         self.bytes_uncompressed = 0
         self.closed = False
+        self._jobs: queue.Queue | None = None
+        self._error: BaseException | None = None
+        if background:
+            self._jobs = queue.Queue(maxsize=2)
+            self._thread = threading.Thread(target=self._worker, name=f"mcap-writer {self.path.name}", daemon=True)
+            self._thread.start()
         self._write(MAGIC)
         self._write(encode_record(Opcode.HEADER, string_field(profile) + string_field(library)))
+
+    # ------------------------------------------------------------------ writer thread
+    def _worker(self) -> None:
+        while True:
+            job = self._jobs.get()
+            try:
+                if job is None:
+                    return
+                if self._error is None:
+                    fn, args = job
+                    fn(*args)
+            except BaseException as exc:  # noqa: BLE001 - raised in the caller's thread
+                self._error = exc
+            finally:
+                self._jobs.task_done()
+
+    def submit(self, fn, *args) -> None:
+        """Run ``fn(*args)`` on the writer thread after the jobs before it (at once without one)."""
+        if self._jobs is None or self._on_worker():
+            fn(*args)
+            return
+        if self._error is not None:
+            self.drain()
+        self._jobs.put((fn, args))
+
+    def _on_worker(self) -> bool:
+        return self._jobs is not None and threading.current_thread() is self._thread
+
+    def drain(self) -> None:
+        """Wait until every queued chunk is written; raise a writer-thread error."""
+        if self._jobs is not None and not self._on_worker():
+            self._jobs.join()
+        if self._error is not None:
+            err, self._error = self._error, None
+            raise err
 
     # ------------------------------------------------------------------ low level
     def _write(self, data) -> None:
@@ -208,16 +260,19 @@ class McapWriter:
 
     @property
     def bytes_written(self) -> int:
-        """Bytes written so far."""
+        """Bytes written so far (queued chunks included: waits for them)."""
+        self.drain()
         return self._pos
 
     def flush(self) -> None:
         """Hand everything written to the OS (survives the process being killed)."""
+        self.drain()
         self._f.flush()
 
     # ------------------------------------------------------------------ top-level records
     def add_schema(self, name: str, encoding: str, data: bytes, schema_id: int | None = None) -> int:
         """Write a Schema record; returns its id (``schema_id``, or the next free one from 1)."""
+        self.drain()
         sid = int(schema_id) if schema_id is not None else max(self._schemas, default=0) + 1
         if sid in self._schemas or not 0 < sid < 65536:
             raise ValueError(f"schema id {sid} is taken or out of range")
@@ -230,6 +285,7 @@ class McapWriter:
     def add_channel(self, topic: str, schema_id: int, message_encoding: str = "cdr",
                     metadata: dict[str, str] | None = None, channel_id: int | None = None) -> int:
         """Write a Channel record; returns its id (``channel_id``, or the next free one from 1)."""
+        self.drain()
         if schema_id and schema_id not in self._schemas:
             raise ValueError(f"schema {schema_id} was not added")
         cid = int(channel_id) if channel_id is not None else max(self._channels, default=0) + 1
@@ -244,6 +300,7 @@ class McapWriter:
 
     def add_metadata(self, name: str, data: dict[str, str]) -> None:
         """Write a Metadata record (indexed in the summary)."""
+        self.drain()
         rec = encode_record(Opcode.METADATA, string_field(name) + map_field(data))
         self._metadata_indexes.append(encode_record(
             Opcode.METADATA_INDEX, struct.pack("<QQ", self._pos, len(rec)) + string_field(name)))
@@ -252,6 +309,7 @@ class McapWriter:
     def add_attachment(self, name: str, media_type: str, data: bytes, log_time: int = 0,
                        create_time: int = 0) -> None:
         """Write an Attachment record (with its CRC; indexed in the summary)."""
+        self.drain()
         body = (struct.pack("<QQ", log_time, create_time) + string_field(name)
                 + string_field(media_type) + struct.pack("<Q", len(data)) + data)
         rec = encode_record(Opcode.ATTACHMENT, body + struct.pack("<I", zlib.crc32(body)))
@@ -262,7 +320,7 @@ class McapWriter:
         self._write(rec)
 
     # ------------------------------------------------------------------ chunks
-    def write_chunk(self, parts: Iterable[tuple]) -> None:
+    def write_chunk(self, parts: Iterable[tuple], flush: bool = False) -> None:
         """Write one chunk made of ``parts``, in the order given (keep it log-time order).
 
         Parameters
@@ -271,8 +329,11 @@ class McapWriter:
             Each either ``("rows", group, t_ns, r0, r1)``: rows ``r0..r1-1`` of a
             :class:`RecordGroup` whose log times are ``t_ns[r0:r1]`` (int64 array), or
             ``("record", channel_id, log_time, record_bytes)``: one complete Message record.
+        flush : bool
+            Hand the chunk to the OS once written.
         """
         pieces, index, pos = [], _IndexPieces(), 0
+        group_rows: dict[int, tuple] = {}       # id(group) -> (group, [times], [row starts])
         for part in parts:
             if part[0] == "rows":
                 _, group, t_ns, r0, r1 = part
@@ -280,21 +341,26 @@ class McapWriter:
                     continue
                 nrow = r1 - r0
                 pieces.append(group.array[r0:r1].reshape(-1))
-                times = np.asarray(t_ns[r0:r1], dtype=np.uint64)
-                base = pos + np.arange(nrow, dtype=np.uint64) * np.uint64(group.row_bytes)
-                for cid, o in zip(group.channel_ids, group.record_offsets):
-                    index.add(cid, times, base + np.uint64(o))
+                g = group_rows.setdefault(id(group), (group, [], []))
+                g[1].append(np.asarray(t_ns[r0:r1], dtype=np.uint64))
+                g[2].append(pos + np.arange(nrow, dtype=np.uint64) * np.uint64(group.row_bytes))
                 pos += nrow * group.row_bytes
             else:
                 _, cid, log_time, rec = part
                 pieces.append(rec)
                 index.add(cid, np.array([log_time], dtype=np.uint64), np.array([pos], dtype=np.uint64))
                 pos += len(rec)
+        for group, times, starts in group_rows.values():    # one index piece per channel of each group
+            times = np.concatenate(times) if len(times) > 1 else times[0]
+            starts = np.concatenate(starts) if len(starts) > 1 else starts[0]
+            for cid, o in zip(group.channel_ids, group.record_offsets):
+                index.add(cid, times, starts + np.uint64(o))
         if not pieces:
             return
-        self.write_records_chunk(b"".join(pieces), index.merged())
+        self.write_records_chunk(b"".join(pieces), index.merged(), flush)
 
-    def write_records_chunk(self, records: bytes, index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
+    def write_records_chunk(self, records: bytes, index: dict[int, tuple[np.ndarray, np.ndarray]],
+                            flush: bool = False) -> None:
         """Compress and write a chunk of complete records with its message indexes.
 
         Parameters
@@ -304,19 +370,27 @@ class McapWriter:
         index : dict
             ``channel_id -> (log_times, offsets)`` (uint64 arrays; offsets into ``records``)
             of every Message record in ``records``.
+        flush : bool
+            Hand the chunk to the OS once written.
         """
+        self.submit(self._write_records_chunk, records, index, flush)
+
+    def _write_records_chunk(self, records, index, flush=False) -> None:
         crc = zlib.crc32(records) if self.chunk_crc else 0
         data = self._compress(records) if self.compression == "lz4" else records
         self.copy_chunk(data, self.compression, len(records), crc, index)
+        if flush:
+            self._f.flush()
 
     def copy_chunk(self, data, compression: str, uncompressed_size: int, crc: int,
                    index: dict[int, tuple[np.ndarray, np.ndarray]]) -> None:
         """Write an already compressed chunk (e.g. one copied from another file) and its indexes."""
+        self.drain()
         index = {cid: v for cid, v in index.items() if len(v[0])}
         if not index:
             return
-        t_min = min(int(t.min()) for t, _ in index.values())
-        t_max = max(int(t.max()) for t, _ in index.values())
+        all_t = np.concatenate([t for t, _ in index.values()])
+        t_min, t_max = int(all_t.min()), int(all_t.max())
         comp = string_field(compression)
         size = data.nbytes if isinstance(data, memoryview) else len(data)
         head = struct.pack("<QQQI", t_min, t_max, uncompressed_size, crc) + comp + struct.pack("<Q", size)
@@ -354,6 +428,7 @@ class McapWriter:
         """Write DataEnd, the summary section, the footer and the closing magic; close the file."""
         if self.closed:
             return self.path
+        self._stop_worker()
         self._write(encode_record(Opcode.DATA_END, struct.pack("<I", 0)))
         summary_start = self._pos
         groups, parts, at = [], [], summary_start
@@ -393,8 +468,21 @@ class McapWriter:
         self.closed = True
         return self.path
 
+    def _stop_worker(self) -> None:
+        if self._jobs is not None:
+            self._jobs.put(None)
+            self._thread.join()
+            self._jobs = None
+            if self._error is not None:
+                err, self._error = self._error, None
+                raise err
+
     def abort(self) -> None:
         """Close the file as it is (no summary): what a crash leaves, for recovery."""
         if not self.closed:
+            try:
+                self._stop_worker()
+            except Exception:
+                pass
             self._f.close()
             self.closed = True

@@ -81,3 +81,20 @@ void kaf_board_io_actuate(const KafBoardIOParams *p, const int32_t pwm[KAF_BIO_N
 {
     for (int i = 0; i < KAF_BIO_NPWM; i++) duty[i] = kaf_pwm_duty(pwm[i], p->pwm_max);
 }
+
+void kaf_board_io_sample_transform(void *ctx, const double *in, double *out)
+{
+    const KafBoardIOCtx *b = (const KafBoardIOCtx *)ctx;
+    int32_t counts[KAF_BIO_NENC], codes[KAF_BIO_NADC];
+    kaf_board_io_sample(b->params, b->rng, in, in + KAF_BIO_NENC, counts, codes);
+    for (int i = 0; i < KAF_BIO_NENC; i++) out[i] = (double)counts[i];
+    for (int i = 0; i < KAF_BIO_NADC; i++) out[KAF_BIO_NENC + i] = (double)codes[i];
+}
+
+void kaf_board_io_actuate_transform(void *ctx, const double *in, double *out)
+{
+    const KafBoardIOCtx *b = (const KafBoardIOCtx *)ctx;
+    int32_t pwm[KAF_BIO_NPWM];
+    for (int i = 0; i < KAF_BIO_NPWM; i++) pwm[i] = (int32_t)in[i];
+    kaf_board_io_actuate(b->params, pwm, out);
+}

@@ -44,4 +44,12 @@ void    kaf_board_io_sample(const KafBoardIOParams *p, KafRng *rng, const double
                             int32_t codes[KAF_BIO_NADC]);
 void    kaf_board_io_actuate(const KafBoardIOParams *p, const int32_t pwm[KAF_BIO_NPWM], double duty[KAF_BIO_NPWM]);
 
+/* The same two stages as connection transforms of the orchestrator's step kernel
+ * (orchestrator/kernel): values travel as doubles (integers exactly), ctx is a KafBoardIOCtx. */
+typedef struct { const KafBoardIOParams *params; KafRng *rng; } KafBoardIOCtx;
+/* in: 4 shaft angles then 3 sensor voltages; out: 4 counts then 3 ADC codes */
+void    kaf_board_io_sample_transform(void *ctx, const double *in, double *out);
+/* in: 3 signed PWM commands; out: 3 duties */
+void    kaf_board_io_actuate_transform(void *ctx, const double *in, double *out);
+
 #endif

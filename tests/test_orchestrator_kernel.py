@@ -1,0 +1,133 @@
+"""Issue 4: the C step kernel runs the algorithm's step orders bit for bit (docs/cosimulation.md).
+
+The Python steps of :class:`FixedStepAlgorithm` are the reference; every comparison here is exact
+(``np.array_equal`` on whole traces), not to a tolerance.
+"""
+
+from __future__ import annotations
+
+import warnings
+
+import numpy as np
+import pytest
+
+from fmus.rig import build_all
+from orchestrator.algorithm import FixedStepAlgorithm
+from orchestrator.errors import InputError
+from orchestrator.execution import Execution, Observer
+from orchestrator.scenario import load_scenario
+from orchestrator.session import build_system, run_session, summarise
+from orchestrator.slave import FunctionSlave, SlaveError
+from orchestrator.system import SystemStructure
+from orchestrator.transforms import QuantisationConfig
+
+pytestmark = pytest.mark.integration
+
+
+@pytest.fixture(scope="module")
+def fmus():
+    return build_all()
+
+
+class Trace(Observer):
+    """Keeps every trace row of every block."""
+
+    def setup(self, ex):
+        self.blocks, self.times = [], []
+
+    def steps_complete(self, t_ns, dt_ns, trace, ex):
+        self.blocks.append(trace.copy())
+        self.times.append((t_ns, len(trace)))
+
+    @property
+    def data(self):
+        return np.concatenate(self.blocks)
+
+
+def _trace(sc, fmu_dir, use_kernel, steps, order=None):
+    system, slave_order = build_system(sc, fmu_dir)
+    alg = FixedStepAlgorithm(system, order or sc.order, slave_order, use_kernel=use_kernel)
+    ex = Execution(alg, sc.tick_us * 1000)
+    obs = Trace()
+    ex.add_observer(obs)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = ex.run(steps)
+    assert res.error is None, res.error
+    return obs, alg, res
+
+
+@pytest.mark.parametrize("order", ["firmware", "jacobi"])
+@pytest.mark.parametrize("quantised", [True, False])
+def test_kernel_trace_equals_the_python_steps_bit_for_bit(fmus, order, quantised):
+    sc = load_scenario("paper-sim")
+    if not quantised:
+        sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False))
+    fmu_dir = fmus["KafPlant"].parent
+    py, alg_py, _ = _trace(sc, fmu_dir, False, 8000, order)
+    k, alg_k, _ = _trace(sc, fmu_dir, True, 8000, order)
+    assert alg_py.kernel_steps == 0 and alg_k.kernel_steps == 8000
+    assert np.array_equal(py.data, k.data)
+    assert py.times == k.times                       # same blocks
+    assert np.degrees(np.ptp(k.data[:, alg_k.trace_index("plant.theta", "after")])) > 5   # it moved
+    # the Python view after the last block is the same too
+    assert alg_py.outputs == alg_k.outputs and alg_py.inputs == alg_k.inputs
+
+
+def test_seeded_adc_noise_is_shared_between_kernel_and_python_steps(fmus):
+    """The kernel's transforms use the board object's noise generator: a session that switches
+    between the two (a fault installs a modifier mid-run) draws the same sequence as one that never does."""
+    q = QuantisationConfig(adc_noise_sd=0.02, seed=7)
+    sc = load_scenario("fault-stuck-encoder").with_overrides(quantisation=q)
+    runs = {}
+    for use in ("0", "1"):
+        with pytest.MonkeyPatch.context() as mp:
+            mp.setenv("KAFSIM_STEP_KERNEL", use)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                runs[use] = run_session(sc, fmu_dir=fmus["KafPlant"].parent)
+    a, b = runs["0"], runs["1"]
+    assert a.tripped and b.tripped and a.steps == b.steps
+    assert np.array_equal(a.log.data, b.log.data)
+    assert summarise(a)["events"] == summarise(b)["events"]
+    codes = a.log.column("adc_code_theta")
+    assert len(np.unique(codes[:500])) > 20          # the noise is really there
+
+
+def test_a_block_ends_at_the_step_a_watched_output_changes(fmus):
+    sc = load_scenario("paper-sim")
+    system, order = build_system(sc, fmus["KafPlant"].parent)
+    alg = FixedStepAlgorithm(system, "firmware", order, use_kernel=True)
+    alg.setup(0)
+    alg.watch("controller.phase")
+    col = alg.trace_index("controller.phase", "after")
+    trace = alg.do_steps(0, 1_000_000, 20_000).copy()
+    assert alg.failure is None and 1 < len(trace) < 20_000
+    assert np.all(trace[:-1, col] == trace[0, col]) and trace[-1, col] != trace[0, col]
+    alg.terminate()
+
+
+def test_kernel_failure_is_the_same_slave_error_as_in_python(fmus):
+    """The controller rejects a step size other than its tick: first step, both paths, same words."""
+    sc = load_scenario("paper-sim")
+    errors = []
+    for use in (False, True):
+        system, order = build_system(sc, fmus["KafPlant"].parent)
+        ex = Execution(FixedStepAlgorithm(system, "firmware", order, use_kernel=use), 2_000_000)
+        res = ex.run(10)
+        assert isinstance(res.error, SlaveError) and res.steps == 0
+        errors.append(str(res.error))
+    assert errors[0] == errors[1]
+    assert "controller" in errors[0] and "fmi2DoStep" in errors[0]
+
+
+def test_kernel_required_for_a_system_it_cannot_run_is_an_input_error():
+    s = SystemStructure()
+    s.add_slave(FunctionSlave("a", {}, {"y": "Real"}, lambda *x: {"y": 1.0}))
+    alg = FixedStepAlgorithm(s, use_kernel=True)
+    with pytest.raises(InputError, match="step kernel"):
+        alg.setup(0)
+    # the default quietly steps in Python
+    alg = FixedStepAlgorithm(s)
+    alg.setup(0)
+    assert len(alg.do_steps(0, 1000, 5)) == 5 and alg.kernel_steps == 0
