@@ -46,15 +46,20 @@ def synthetic(n: int) -> tuple[np.ndarray, np.ndarray]:
     return t_ns, rows
 
 
-def bench_session(path: Path, t_ns: np.ndarray, rows: np.ndarray, compression: str) -> dict:
-    """Record all rows with SessionRecorder; returns timings and sizes."""
+def bench_session(path: Path, t_ns: np.ndarray, rows: np.ndarray, compression: str, block: int = 1) -> dict:
+    """Record all rows with SessionRecorder (``record`` per row, or ``record_block`` of ``block``
+    rows, as the orchestrator hands them over); returns timings and sizes."""
     start = time.perf_counter()
     rec = SessionRecorder(path, scenario_name="bench", tick_ns=TICK_NS, z_B=Z_B, metadata={"bench": "1"},
                           compression=compression)
     rec.log(0, "INFO", "start")
-    record = rec.record
-    for i in range(len(t_ns)):
-        record(int(t_ns[i]), rows[i])
+    if block == 1:
+        record = rec.record
+        for i in range(len(t_ns)):
+            record(int(t_ns[i]), rows[i])
+    else:
+        for i in range(0, len(t_ns), block):
+            rec.record_block(t_ns[i:i + block], rows[i:i + block])
     rec.log(int(t_ns[-1]), "INFO", "end")
     rec.close()
     wall = time.perf_counter() - start
@@ -107,12 +112,13 @@ def main(argv=None) -> int:
     print(f"python {platform.python_version()}, numpy {np.__version__}, {os.cpu_count()} CPUs")
     with tempfile.TemporaryDirectory() as tmp:
         results = {}
-        for comp in ("lz4", ""):
-            best = min((bench_session(Path(tmp) / f"s{k}.mcap", t_ns, rows, comp) for k in range(3)),
+        for comp, block in (("lz4", 1), ("", 1), ("lz4", 50)):
+            best = min((bench_session(Path(tmp) / f"s{k}.mcap", t_ns, rows, comp, block) for k in range(3)),
                        key=lambda r: r["wall_s"])
-            results[comp] = best
+            results[comp, block] = best
             n = args.rows
-            print(f"SessionRecorder, compression {comp or 'none':4s}: {n} rows in {best['wall_s']:.3f} s  "
+            how = "record()      " if block == 1 else f"record_block({block})"
+            print(f"SessionRecorder {how}, compression {comp or 'none':4s}: {n} rows in {best['wall_s']:.3f} s  "
                   f"{n / best['wall_s']:,.0f} rows/s  {best['messages'] / best['wall_s']:,.0f} msg/s  "
                   f"{best['bytes'] / 1e6:.1f} MB  {best['wall_s'] / n * 1e6:.2f} us/row")
         if args.compare_rows:
