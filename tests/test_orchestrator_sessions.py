@@ -66,6 +66,21 @@ def test_paper_sim_phi_misses_figure_11_because_the_phi_motor_saturates(paper_si
     assert 14.0 < peak < 17.0                          # reaches about 15 of the 20 deg
 
 
+@pytest.mark.parametrize("preset", ["paper-sim-phi-motor", "paper-sim-compliant"])
+@pytest.mark.parametrize("subject", [1, 2, 3])
+def test_presets_meet_all_three_figure_11_bounds_with_the_papers_simulation_gains(fmus, preset, subject):
+    """docs/results.md: no gains fix phi with the catalogue phi motor; a motor sized for the eq. 6
+    foot, or a compliant foot, lets the paper's own simulation gains meet every bound."""
+    sc = load_scenario(preset).with_overrides(subject=subject)
+    assert sc.gains == "simulation"
+    res = _run(sc)
+    assert res.error is None and not res.tripped and res.stop_reason == "session finished"
+    rms = summarise(res)["rms_deg"]
+    assert all(rms[j] < PAPER_RMS_BOUNDS_DEG[j] for j in PAPER_RMS_BOUNDS_DEG), rms
+    phi = np.degrees(res.log.column("phi"))
+    assert phi.max() > 19.5 and phi.min() < -18.0          # the whole +-20 deg range is reached
+
+
 def test_experiment_gains_run_clean_for_the_lightest_subject(fmus):
     res = _run(load_scenario("paper-experiment").with_overrides(subject=1))
     assert res.error is None and not res.tripped and res.stop_reason == "session finished"
