@@ -241,8 +241,10 @@ class ErrorCode:
     PARAM_INIT = 7     #: START: kaf_ctrl_init rejected the parameters (text: its message)
     TICK = 8           #: SENSORS tick neither the last one (repeat) nor the next one
     UNSUPPORTED = 9    #: a START flag this board cannot honour
+    WATCHDOG = 10      #: a board-sensor session was stopped by the watchdog (latched until STOP)
     NAMES = {1: "unknown type", 2: "length", 3: "layout", 4: "state", 5: "parameter index",
-             6: "parameter value", 7: "parameter rejected", 8: "tick order", 9: "unsupported"}
+             6: "parameter value", 7: "parameter rejected", 8: "tick order", 9: "unsupported",
+             10: "watchdog latched"}
 
 
 # =============================================================================================

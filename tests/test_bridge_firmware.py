@@ -282,6 +282,33 @@ def test_board_sensors_mode_reads_the_hal(board):
         _expect(core.step(counts, codes), act)
 
 
+def test_watchdog_latches_in_a_board_sensor_session(board):
+    """With its own sensors the board drives a real robot: after a silence it must not resume."""
+    _start(board, {"n_cycles": 1}, flags=P.StartFlag.BOARD_SENSORS, watchdog_ms=20)
+    plant = DcMotorPlant({"n_cycles": 1})
+    t = board.now
+    for k in range(50):
+        counts, codes = plant.sensors()
+        board.set_sensors(counts, codes)
+        t += 1000
+        board.set_micros(t)
+        act = _one(board.send(_sensors(k, k, [0] * 4, [0] * 3)), P.Actuate)
+        plant.advance(act.pwm, 1e-3)
+    assert any(board.pwm()[0])
+    board.set_micros(t + 20_000)
+    board.loop()
+    assert board.pwm()[0] == [0, 0, 0] and board.log_count == 1
+    retry = _one(board.send(_sensors(60, 49, [0] * 4, [0] * 3)), P.Actuate)
+    assert retry.flags == P.ActuateFlag.REPLAY | P.ActuateFlag.WATCHDOG
+    for k in range(3):                   # the next ticks are refused, and the motors stay off
+        err = _one(board.send(_sensors(61 + k, 50, [0] * 4, [0] * 3)), P.Error)
+        assert err.code == P.ErrorCode.WATCHDOG and "STOP" in err.text
+        assert board.pwm()[0] == [0, 0, 0]
+    assert _one(board.send(P.Stop(seq=70)), P.StopAck).stats.watchdog_trips == 1
+    _start(board, {"n_cycles": 1}, flags=P.StartFlag.BOARD_SENSORS, seq=71)     # a new session runs
+    assert isinstance(_one(board.send(_sensors(72, 0, [0] * 4, [0] * 3)), P.Actuate), P.Actuate)
+
+
 def test_garbage_is_counted_and_skipped(board):
     _one(board.send(P.Hello(seq=1, layout_hash=HASH)), P.HelloReply)
     board.feed(b"\x00\x13\x37\x00\xff" * 3 + b"\x01" * 300)

@@ -649,6 +649,13 @@ static void on_sensors(KafBoard *b, const uint8_t *p, size_t n, uint32_t now)
         send_actuate(b, p[1], KAF_ACT_REPLAY | (b->wd_fired ? KAF_ACT_WATCHDOG : 0u));
         return;
     }
+    if (b->wd_fired && (b->flags & KAF_START_BOARD_SENSORS) != 0u) {
+        /* latched: with its own sensors the board drives a real robot, whose time did not stand
+         * still during the silence; it must not resume the session on its own */
+        error_text(b, p[1], KAF_ERR_WATCHDOG, p[0], -1,
+                   "the watchdog stopped this board-sensor session: send STOP, then START a new one");
+        return;
+    }
     if (b->have_tick && tick != b->last_tick + 1u) {
         Txt t = txt_begin(b);
         txt_str(&t, "SENSORS tick ");

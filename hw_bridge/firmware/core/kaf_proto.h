@@ -101,6 +101,7 @@ extern "C" {
 #define KAF_ERR_PARAM_INIT 7u
 #define KAF_ERR_TICK 8u
 #define KAF_ERR_UNSUPPORTED 9u
+#define KAF_ERR_WATCHDOG 10u   /* board-sensor session stopped by the watchdog: STOP, then START */
 
 /* ---- CRC, COBS, frames ------------------------------------------------------------------ */
 /* CRC-16/CCITT-FALSE (poly 0x1021, MSB first, no final xor); start with crc = 0xFFFF. */
