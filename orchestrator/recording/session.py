@@ -127,6 +127,8 @@ class SessionRecorder:
         Longest span of simulated time, ns, held in memory before a chunk is written and flushed.
     compression : {"lz4", ""}
         Chunk compression.
+    background : bool
+        Encode and write chunks on a writer thread (default); False: in the caller's thread.
 
     Notes
     -----
@@ -137,7 +139,7 @@ class SessionRecorder:
     def __init__(self, path: str | Path, *, scenario_name: str, tick_ns: int, z_B: float,
                  metadata: dict[str, str], scenario_text: str | None = None,
                  scenario_filename: str | None = None, flush_interval_ns: int = 80_000_000,
-                 compression: str = "lz4"):
+                 compression: str = "lz4", background: bool = True):
         if int(tick_ns) != tick_ns or tick_ns <= 0:
             raise ValueError(f"tick_ns = {tick_ns!r}: a whole number of ns > 0")
         if int(flush_interval_ns) != flush_interval_ns or flush_interval_ns < tick_ns:
@@ -148,7 +150,7 @@ class SessionRecorder:
         urdf = robot_urdf(self.z_B)                    # also checks z_B
         self.path.parent.mkdir(parents=True, exist_ok=True)
         self._w = w = McapWriter(self.path, compression=compression, profile="ros2",
-                                 library="kafsim recorder", background=True)
+                                 library="kafsim recorder", background=background)
         self.wall_clock_start = _iso_utc_now()
         meta = {"scenario_name": scenario_name, "tick_ns": str(self.tick_ns), "z_B_m": repr(self.z_B),
                 "wall_clock_start": self.wall_clock_start, "host": socket.gethostname(),
