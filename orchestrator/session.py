@@ -136,6 +136,7 @@ class SessionResult:
     error: BaseException | None
     recording: Path | None = None
     guids: dict = field(default_factory=dict)
+    kernel_steps: int = 0          #: steps the C step kernel ran (the rest ran in Python)
 
     @property
     def exit_code(self) -> int:
@@ -176,7 +177,8 @@ def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = 
     result = ex.run(n_steps)
     guids = {n: getattr(s, "guid", None) for n, s in system.slaves.items()}
     return SessionResult(sc, log, list(ex.events), result.steps, tick_ns, result.wall_s, result.stop_reason,
-                         monitor.tripped_at is not None, result.error, guids=guids)
+                         monitor.tripped_at is not None, result.error, guids=guids,
+                         kernel_steps=algorithm.kernel_steps)
 
 
 class _RecorderEvents(Observer):

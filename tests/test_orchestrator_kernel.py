@@ -131,3 +131,15 @@ def test_kernel_required_for_a_system_it_cannot_run_is_an_input_error():
     alg = FixedStepAlgorithm(s)
     alg.setup(0)
     assert len(alg.do_steps(0, 1000, 5)) == 5 and alg.kernel_steps == 0
+
+
+def test_sessions_run_in_the_kernel_except_while_a_fault_is_active(fmus):
+    """Guards the speed: a default session runs every step in the kernel; a fault session only the
+    steps before its fault (while a modifier is installed the algorithm steps in Python)."""
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_session(load_scenario("paper-sim"), duration_s=5.0)
+        assert res.kernel_steps == res.steps == 5000
+        fault = run_session(load_scenario("fault-stuck-encoder"))
+    injected = [e.t_ns for e in fault.events if e.text.startswith("fault injected")][0]
+    assert fault.kernel_steps == injected // 1_000_000 and fault.steps > fault.kernel_steps
