@@ -119,6 +119,19 @@ def _two_others(rng: np.random.Generator, n: int, best: int) -> tuple[np.ndarray
     return pick[:, 0], pick[:, 1]
 
 
+def _start(bounds, generations, seed, settings, init):
+    """Both solvers' common start: checked counts, settings, start time, generator, bounds and
+    the initial population (uniform in the bounds unless ``init`` is given)."""
+    generations = check_int("generations", generations, lo=1)
+    seed = check_int("seed", seed, lo=0)
+    s = settings or DESettings()
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(seed)
+    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    pop = uniform_population(lo, hi, s.pop_size, rng) if init is None else np.array(init, dtype=float)
+    return generations, seed, s, t0, rng, lo, hi, pop
+
+
 def paper_de(func: Callable[[np.ndarray], np.ndarray], bounds, *, generations: int,
              seed: int = 0, settings: DESettings | None = None,
              target_cost: float | None = None, callback: Callback | None = None,
@@ -148,14 +161,8 @@ def paper_de(func: Callable[[np.ndarray], np.ndarray], bounds, *, generations: i
     -------
     DEResult
     """
-    generations = check_int("generations", generations, lo=1)
-    seed = check_int("seed", seed, lo=0)
-    s = settings or DESettings()
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
+    generations, seed, s, t0, rng, lo, hi, pop = _start(bounds, generations, seed, settings, init)
     n, d = s.pop_size, lo.size
-    pop = uniform_population(lo, hi, n, rng) if init is None else np.array(init, dtype=float)
     cost = np.asarray(func(pop), dtype=float)
     evaluations = n
     history = [cost.min()]
@@ -199,13 +206,7 @@ def scipy_de(func: Callable[[np.ndarray], np.ndarray], bounds, *, generations: i
     the same number of generations and evaluations. scipy has no random-reset mutation;
     ``settings.p_mutation`` is not used. Parameters and result as :func:`paper_de`.
     """
-    generations = check_int("generations", generations, lo=1)
-    seed = check_int("seed", seed, lo=0)
-    s = settings or DESettings()
-    t0 = time.perf_counter()
-    rng = np.random.default_rng(seed)
-    lo, hi = (np.asarray(b, dtype=float) for b in bounds)
-    pop = uniform_population(lo, hi, s.pop_size, rng) if init is None else np.asarray(init)
+    generations, seed, s, t0, rng, lo, hi, pop = _start(bounds, generations, seed, settings, init)
     history: list[float] = []
     state = {"g": 0}
 

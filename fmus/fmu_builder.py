@@ -49,7 +49,7 @@ import zipfile
 from pathlib import Path
 
 from fmus.native import CFLAGS, NativeBuildError, _compiler
-from orchestrator.errors import InputError
+from orchestrator.errors import InputError, check_finite
 
 __all__ = [
     "Variable", "Experiment", "FmuSpec", "FmuSpecError", "FmuBuildWarning", "NativeBuildError",
@@ -367,12 +367,9 @@ class Variable:
                 raise FmuSpecError(where, value, "a 32-bit integer")
             return value
         try:
-            value = float(value)
-        except (TypeError, ValueError):
-            raise FmuSpecError(where, value, "a finite number") from None
-        if not math.isfinite(value):
-            raise FmuSpecError(where, value, "a finite number")
-        return value
+            return check_finite(where, value)
+        except InputError as exc:
+            raise FmuSpecError(where, value, exc.allowed) from None
 
 
 @dc.dataclass(frozen=True)

@@ -305,6 +305,11 @@ class _Message:
         code, seq, *rest = cls._S.unpack(payload)
         return cls._make(seq, rest)
 
+    @classmethod
+    def _make(cls, seq, r):
+        """The message from its sequence number and the unpacked fields after it (in field order)."""
+        return cls(seq, *r)
+
 
 @dataclass(frozen=True)
 class Hello(_Message):
@@ -443,10 +448,6 @@ class ConfigAck(_Message):
     def _fields(self):
         return (self.count,)
 
-    @classmethod
-    def _make(cls, seq, r):
-        return cls(seq, *r)
-
 
 @dataclass(frozen=True)
 class Start(_Message):
@@ -461,10 +462,6 @@ class Start(_Message):
     def _fields(self):
         return (_u8("flags", self.flags), _int("watchdog_ms", self.watchdog_ms, 0, 0xFFFF))
 
-    @classmethod
-    def _make(cls, seq, r):
-        return cls(seq, *r)
-
 
 @dataclass(frozen=True)
 class StartAck(_Message):
@@ -476,10 +473,6 @@ class StartAck(_Message):
 
     def _fields(self):
         return (self.watchdog_ms, self.tick_us)
-
-    @classmethod
-    def _make(cls, seq, r):
-        return cls(seq, *r)
 
 
 @dataclass(frozen=True)
@@ -541,10 +534,6 @@ class Stop(_Message):
 
     def _fields(self):
         return ()
-
-    @classmethod
-    def _make(cls, seq, r):
-        return cls(seq)
 
 
 @dataclass(frozen=True)

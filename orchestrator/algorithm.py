@@ -75,6 +75,9 @@ class FixedStepAlgorithm:
             use_kernel = os.environ.get(KERNEL_ENV, "1") != "0"
         self.use_kernel = use_kernel
         self._kernel = None
+        self._conv: dict[str, list] = {}
+        self._in_conv: dict[str, list] = {}
+        self._row_stale = True         # the Python lists hold state the kernel's row does not
         self._watch: list[tuple[str, int]] = []
         self.failure: BaseException | None = None
         self.kernel_steps = 0          # steps run by the C kernel (the rest ran in Python)
@@ -92,6 +95,9 @@ class FixedStepAlgorithm:
             self.output_names[name] = sorted((n for n, v in table.items() if v.causality == "output"),
                                              key=lambda n: rank.get(table[n].type, 3))
             self.inputs[name] = [self._start(table[n]) for n in self.input_names[name]]
+            # how a value of each output / input reads in Python (for the kernel's doubles)
+            self._conv[name] = [float if table[n].type == "Real" else int for n in self.output_names[name]]
+            self._in_conv[name] = [float if table[n].type == "Real" else int for n in self.input_names[name]]
             slave.setup(start_ns, sysm.parameters.get(name, {}))
             slave.bind(self.input_names[name], self.output_names[name])
             self.outputs[name] = slave.get_outputs()
@@ -126,6 +132,7 @@ class FixedStepAlgorithm:
         self.width = off
         self._trace = np.zeros((1, self.width))
         self._kernel = None
+        self._row_stale = True
         self.failure = None
         if self._require_kernel and self._kernel_parts() is None:
             raise InputError("step kernel", "required", "a system of FMUs whose transforms have C twins")
@@ -185,6 +192,7 @@ class FixedStepAlgorithm:
 
     def do_step(self, t_ns: int, dt_ns: int) -> None:
         outputs = self.outputs
+        self._row_stale = True
         self.before = dict(outputs)
         if self.order == "firmware":
             gather = self._gather
@@ -287,18 +295,17 @@ class FixedStepAlgorithm:
             src = [self.trace_index(q, "after") for q in c.sources]
             dst = [self.trace_index(q, "input") for q in c.targets]
             conns.append((self.slave_order.index(split_name(c.targets[0])[0]), src, dst, fn))
-        watch = [self._offsets[s][1] + i for s, i in self._watch]
-        self._kernel = StepKernel(slaves, conns, self.width, self.order == "jacobi", watch, len(self._trace))
-        self._conv = {name: [float if self.system.slaves[name].variables()[v].type == "Real" else int
-                             for v in self.output_names[name]] for name in self.slave_order}
-        self._in_conv = {name: [float if self.system.slaves[name].variables()[v].type == "Real" else int
-                                for v in self.input_names[name]] for name in self.slave_order}
+        watch = [(self._offsets[s][1] + i, self._offsets[s][0] + i) for s, i in self._watch]
+        self._kernel = StepKernel(slaves, conns, self.width, self.order == "jacobi", watch)
+        self._row_stale = True
         return self._kernel
 
     def _kernel_steps(self, kernel, t_ns, dt_ns, n):
         row = kernel.row
-        self._row(row)
-        res = kernel.run(t_ns, dt_ns, n)
+        if self._row_stale:              # Python steps ran since the last kernel block
+            self._row(row)
+            self._row_stale = False
+        res = kernel.run(t_ns, dt_ns, n, self._trace)
         m = res.steps
         self.kernel_steps += m
         # the Python view of the state, as if the Python steps had run
@@ -312,15 +319,13 @@ class FixedStepAlgorithm:
             if setter:
                 setter()
         if res.status:
-            name = self.slave_order[res.slave]
-            what = {0: f"fmi2Set{('Real', 'Integer', 'Boolean')[res.type]}",
-                    1: f"fmi2DoStep at t = {(t_ns + m * dt_ns) * 1e-9:.6f} s",
-                    2: f"fmi2Get{('Real', 'Integer', 'Boolean')[res.type]}"}[res.call]
+            typ = ("Real", "Integer", "Boolean")[res.type]
+            what = (f"fmi2Set{typ}", f"fmi2DoStep at t = {(t_ns + m * dt_ns) * 1e-9:.6f} s", f"fmi2Get{typ}")[res.call]
             try:
-                self.system.slaves[name].fail(what, res.status)
+                self.system.slaves[self.slave_order[res.slave]].fail(what, res.status)
             except Exception as exc:
                 self.failure = exc
-        return kernel.trace[:m]
+        return self._trace[:m]
 
     def terminate(self) -> None:
         for s in self.system.slaves.values():

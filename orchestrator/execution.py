@@ -68,7 +68,7 @@ class Manipulator:
 
     def next_action_ns(self, t_ns: int) -> int | None:
         """The next time after ``t_ns`` at which :meth:`step_commencing` must run (a block ends
-        before it); None: at every step."""
+        before it); a time <= ``t_ns``: nothing left to do; None: at every step."""
         return None
 
 

@@ -77,7 +77,7 @@ class RowObserver(Observer):
 class MemoryLog:
     """A sink that keeps every row; ``data`` is the (n, columns) array of all of them."""
 
-    def __init__(self, capacity: int = 0):
+    def __init__(self):
         self._blocks: list = []
         self._t: list = []
         self._n = 0

@@ -160,7 +160,7 @@ def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = 
     ex = Execution(algorithm, tick_ns)
     length = duration_s if duration_s is not None else (sc.duration_s or session_length_s(controller_parameters(sc)))
     n_steps = int(round(length * 1e9 / tick_ns))
-    log = MemoryLog(capacity=n_steps + 1)
+    log = MemoryLog()
     sinks = [log]
     if recorder is not None:
         sinks.append(recorder.record_block)

@@ -189,24 +189,19 @@ def test_get_set_fmu_state_restores_everything(built, mid):
         _set(s, vr, "encoder_count_phi", 40)
         _set(s, vr, "adc_code_theta", 2200)
         watch = ["pwm_theta", "pwm_phi", "pwm_alpha", "ref_phi", "ref_alpha", "torque_est_theta", "status", "cycle"]
-    t = 0.0
-    for _ in range(200):
-        s.doStep(t, TICK)
-        t += TICK
+
+    def steps(k0, n):
+        """Steps k0 .. k0+n-1 (t = k TICK); the watched outputs after each."""
+        out = []
+        for k in range(k0, k0 + n):
+            s.doStep(k * TICK, TICK)
+            out.append([_get(s, vr, name) for name in watch])
+        return out
+    steps(0, 200)
     state = s.getFMUstate()
-    t_saved = t
-    first = []
-    for _ in range(300):
-        s.doStep(t, TICK)
-        t += TICK
-        first.append([_get(s, vr, n) for n in watch])
+    first = steps(200, 300)
     s.setFMUstate(state)
-    t = t_saved
-    again = []
-    for _ in range(300):
-        s.doStep(t, TICK)
-        t += TICK
-        again.append([_get(s, vr, n) for n in watch])
+    again = steps(200, 300)
     assert first == again
     assert first[0] != first[-1]
     s.freeFMUstate(state)

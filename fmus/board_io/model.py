@@ -92,6 +92,7 @@ class BoardIO:
         self._actuate = self._lib.kaf_board_io_actuate
         self._pp = ctypes.byref(self.params)
         self._rp = ctypes.byref(self._rng)
+        self._kctx = KafBoardIOCtx(ctypes.pointer(self.params), ctypes.pointer(self._rng))
 
     def sample(self, shaft_angles, sensor_voltages):
         """(encoder counts[4], ADC codes[3]) for shaft angles (rad) and sensor voltages (V)."""
@@ -109,8 +110,6 @@ class BoardIO:
     def kernel_transforms(self):
         """``{"sample": (fn, ctx), "actuate": (fn, ctx)}``: C addresses of the same two stages for the
         orchestrator's step kernel (sharing this object's parameters and noise generator)."""
-        if not hasattr(self, "_kctx"):
-            self._kctx = KafBoardIOCtx(ctypes.pointer(self.params), ctypes.pointer(self._rng))
         ctx = ctypes.addressof(self._kctx)
         addr = lambda f: ctypes.cast(f, ctypes.c_void_p).value   # noqa: E731
         return {"sample": (addr(self._lib.kaf_board_io_sample_transform), ctx),

@@ -47,7 +47,7 @@ class KConnection(ctypes.Structure):
 class KSystem(ctypes.Structure):
     _fields_ = [("n_slaves", ctypes.c_int32), ("slaves", ctypes.POINTER(KSlave)), ("n_conn", ctypes.c_int32),
                 ("conns", ctypes.POINTER(KConnection)), ("jacobi", ctypes.c_int32), ("width", ctypes.c_int32),
-                ("n_watch", ctypes.c_int32), ("watch", _I32P)]
+                ("n_watch", ctypes.c_int32), ("watch", _I32P), ("watch_before", _I32P)]
 
 
 class KResult(ctypes.Structure):
@@ -74,10 +74,11 @@ class StepKernel:
     ``slaves``: per slave in slave order, ``(handle, in_groups, out_groups, before_off, out_off, n_out)``
     where ``handle`` is the slave's :meth:`kernel_slave` dict and the groups are
     ``{type: (value references, row indices)}``; ``connections``: ``(target index, source row
-    indices, target row indices, (fn address, ctx address) or None)``.
+    indices, target row indices, (fn address, ctx address) or None)``; ``watch``: ``(after index,
+    before index)`` pairs of the outputs whose change ends a block.
     """
 
-    def __init__(self, slaves, connections, width: int, jacobi: bool, watch: list[int], capacity: int):
+    def __init__(self, slaves, connections, width: int, jacobi: bool, watch: list[int]):
         self._keep = []                  # ctypes arrays the C structures point into
         ks = (KSlave * len(slaves))()
         for k, (h, ins, outs, before_off, out_off, n_out) in enumerate(slaves):
@@ -104,20 +105,20 @@ class StepKernel:
             c = kc[k]
             c.target, c.n_src, c.n_dst, c.src, c.dst = target, len(src), len(dst), a, b
             c.fn, c.ctx = (fn if fn is not None else (None, None))
-        w = _i32(watch)
-        self._keep += [ks, kc, w]
-        self.system = KSystem(len(slaves), ks, len(connections), kc, int(jacobi), width, len(watch), w)
+        w, wb = _i32([a for a, _ in watch]), _i32([b for _, b in watch])
+        self._keep += [ks, kc, w, wb]
+        self.system = KSystem(len(slaves), ks, len(connections), kc, int(jacobi), width, len(watch), w, wb)
         self.width = width
         self.row = np.zeros(width)
-        self.trace = np.zeros((capacity, width))
         self.result = KResult()
         self._run = lib().kaf_step_kernel_run
         self._sys = ctypes.byref(self.system)
         self._res = ctypes.byref(self.result)
 
-    def run(self, t0_ns: int, dt_ns: int, n: int) -> KResult:
-        """Steps from ``self.row``; the trace rows are ``self.trace[:result.steps]``."""
-        if n > len(self.trace):
-            self.trace = np.zeros((n, self.width))
-        self._run(self._sys, self.row.ctypes.data, t0_ns, dt_ns, n, self.trace.ctypes.data, self._res)
+    def run(self, t0_ns: int, dt_ns: int, n: int, trace: np.ndarray) -> KResult:
+        """Up to ``n`` steps from ``self.row``; their rows go to ``trace[:result.steps]``
+        (a C-contiguous float64 array of at least ``(n, width)``)."""
+        if trace.shape[0] < n or trace.shape[1] != self.width or not trace.flags.c_contiguous:
+            raise ValueError(f"trace of shape {trace.shape}: ({n}, {self.width}) C-contiguous needed")
+        self._run(self._sys, self.row.ctypes.data, t0_ns, dt_ns, n, trace.ctypes.data, self._res)
         return self.result

@@ -96,17 +96,8 @@ int32_t kaf_step_kernel_run(const KafKSystem *sys, double *row, int64_t t0_ns, i
         }
         memcpy(trace + (size_t)i * (size_t)sys->width, row, (size_t)sys->width * sizeof(double));
         res->steps = i + 1;
-        for (int32_t w = 0; w < sys->n_watch; w++) {
-            /* the watched index is in some slave's "after" region; its "before" twin is n_out back */
-            for (int32_t s = 0; s < sys->n_slaves; s++) {
-                const KafKSlave *sl = &sys->slaves[s];
-                int32_t j = sys->watch[w];
-                if (j >= sl->out_off && j < sl->out_off + sl->n_out) {
-                    if (row[j] != row[sl->before_off + (j - sl->out_off)]) return res->steps;
-                    break;
-                }
-            }
-        }
+        for (int32_t w = 0; w < sys->n_watch; w++)
+            if (row[sys->watch[w]] != row[sys->watch_before[w]]) return res->steps;
     }
     return res->steps;
 }

@@ -60,6 +60,7 @@ typedef struct {
     int32_t width;                      /* row length */
     int32_t n_watch;
     const int32_t *watch;               /* row indices ("after" outputs): stop after a step that changes one */
+    const int32_t *watch_before;        /* the same outputs' indices in the "before" region */
 } KafKSystem;
 
 typedef struct {
