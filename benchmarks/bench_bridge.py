@@ -12,13 +12,15 @@
    deadlines missed over 60 s on a quiet 2-core machine): first the floor the machine itself sets
    (a paced loop in C that does nothing), then paper-sim with the controller FMU and with the
    emulated board (pacing, plant and exchange all in C: the step kernel), each ``--realtime-seconds``
-   long: missed deadlines and how late the steps began (median, p99, max).
+   long: missed deadlines and how late the steps began (median, p99, max), and the CPU time the
+   host took from this virtual machine meanwhile (steal, /proc/stat); ``--realtime-rounds`` times.
 
 Prints its figures; asserts nothing (timing on a shared machine is not a test).
 
 Usage::
 
     .venv/bin/python benchmarks/bench_bridge.py [--ticks 20000] [--paced-seconds 5] [--realtime-seconds 60]
+                                                [--realtime-rounds 2]
                                                 [--port PORT]
 
 Without ``--port`` it starts the emulated board; with it, it measures that board (e.g. an
@@ -119,6 +121,8 @@ def main(argv=None) -> int:
     ap.add_argument("--paced-seconds", type=float, default=5.0, help="paced run length (default 5 s)")
     ap.add_argument("--realtime-seconds", type=float, default=60.0,
                     help="length of each real-time session (default 60 s; 0 skips them)")
+    ap.add_argument("--realtime-rounds", type=int, default=2,
+                    help="rounds of the three real-time runs (default 2: the host's steal time varies)")
     ap.add_argument("--port", help="a real board's port (default: start the emulated board)")
     ap.add_argument("--write", action="store_true", help="write the figures into docs/hil.md (block bench-bridge)")
     args = ap.parse_args(argv)
@@ -146,47 +150,59 @@ def main(argv=None) -> int:
         if emu:
             emu.stop()
     if args.realtime_seconds > 0:
-        realtime_sessions(args.realtime_seconds, args.port)
+        realtime_sessions(args.realtime_seconds, args.port, args.realtime_rounds)
     if args.write:
         path = docblocks.write_block("bench-bridge", "```\n" + "\n".join(LINES) + "\n```", machine)
         print(f"wrote {path.relative_to(docblocks.REPO)}")
     return 0
 
 
-def _rt_line(what: str, st: dict) -> str:
+def _rt_line(what: str, st: dict, steal: float | None = None) -> str:
     late = st["late_us"]
     return (f"{what:44s} {st['ticks']:6d} ticks, {st['missed']:5d} missed ({100 * st['missed_fraction']:.3f} %), "
-            f"late start median {late['median']:.0f} us, p99 {late['p99']:.0f} us, max {late['max']:.0f} us")
+            f"late start median {late['median']:.0f} us, p99 {late['p99']:.0f} us, max {late['max']:.0f} us"
+            + ("" if steal is None else f", host steal {steal:.0f} ms"))
 
 
-def realtime_sessions(seconds: float, port: str | None = None) -> dict:
-    """The real-time figures: the machine's floor, then paper-sim --realtime with the FMU and the board."""
+def realtime_sessions(seconds: float, port: str | None = None, rounds: int = 1) -> list[dict]:
+    """The real-time figures, ``rounds`` times: the machine's floor, then paper-sim --realtime with
+    the FMU and the board; each with the CPU time the host took from the machine meanwhile."""
     import warnings
-    from docblocks import machine_state
+    from docblocks import machine_state, steal_ms
     from kafsim.orchestrator.realtime import Pacer, enter_realtime, leave_realtime
     from kafsim.orchestrator.scenario import load_scenario
     from kafsim.orchestrator.session import run_session
     state, detail = machine_state()
-    say(f"real-time sessions, {seconds:g} s each (machine {state}: {detail}); target: at most 0.1 % missed")
-    got, why = enter_realtime()
-    try:
-        floor = Pacer(1_000_000)
-        floor.idle_run(int(seconds * 1000))
-    finally:
-        leave_realtime(got)
-    out = {"floor": floor.stats()}
-    say(_rt_line("floor: an idle paced loop in C", out["floor"]) + ("" if not why else f"  [{why}]"))
+    say(f"real-time sessions, {seconds:g} s each, {rounds} round(s) (machine {state}: {detail}); "
+        "target: at most 0.1 % missed")
     sc = load_scenario("paper-sim")
-    for controller in ("fmu", f"serial:{port}" if port else "emulator"):
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            res = run_session(sc, controller=controller, duration_s=seconds, realtime=True)
-        if res.error is not None:
-            say(f"{controller}: {res.error}")
-            continue
-        out[controller] = res.realtime
-        say(_rt_line(f"kafsim run --realtime --controller {controller}", res.realtime)
-              + f"  ({res.kernel_steps} of {res.steps} steps in the C kernel)")
+    out = []
+    for _ in range(rounds):
+        got, why = enter_realtime()
+        s0 = steal_ms()
+        try:
+            floor = Pacer(1_000_000)
+            floor.idle_run(int(seconds * 1000))
+        finally:
+            leave_realtime(got)
+        s1 = steal_ms()
+        row = {"floor": floor.stats()}
+        say(_rt_line("floor: an idle paced loop in C", row["floor"], None if s0 is None else s1 - s0)
+            + ("" if not why else f"  [{why}]"))
+        for controller in ("fmu", f"serial:{port}" if port else "emulator"):
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore")
+                s0 = steal_ms()
+                res = run_session(sc, controller=controller, duration_s=seconds, realtime=True)
+                s1 = steal_ms()
+            if res.error is not None:
+                say(f"{controller}: {res.error}")
+                continue
+            row[controller] = res.realtime
+            say(_rt_line(f"kafsim run --realtime --controller {controller}", res.realtime,
+                         None if s0 is None else s1 - s0)
+                + f"  ({res.kernel_steps} of {res.steps} steps in the C kernel)")
+        out.append(row)
     return out
 
 

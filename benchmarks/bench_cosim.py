@@ -30,7 +30,7 @@ from kafsim.orchestrator.session import run_session
 from kafsim.orchestrator.transforms import QuantisationConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from docblocks import machine_state, write_block  # noqa: E402
+from docblocks import machine_state, steal_ms, write_block  # noqa: E402
 
 J4 = ("theta", "phi", "alpha", "psi")
 J3 = ("theta", "phi", "alpha")
@@ -273,9 +273,14 @@ def main(argv=None):
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     machine = machine_state()
+    s0 = steal_ms()
     runs = measure(args.seconds, args.repeat)
+    s1 = steal_ms()
     r = ratios(runs)
     text = report(runs, r, args.seconds)
+    if s0 is not None:
+        text += (f"\n\nThe host took {s1 - s0:.0f} ms of CPU time from this virtual machine while these runs "
+                 "were measured (steal, /proc/stat): a run that loses a slice shows it as a slower repetition.")
     print(f"machine: {machine[0]} ({machine[1]})\n{text}")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": runs, "ratios": r, "machine": machine}, indent=2))

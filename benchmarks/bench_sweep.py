@@ -2,13 +2,19 @@
 
 1. Runner overhead per case: the runner in this process (``--jobs 1``: parse, FMUs by hash,
    session, summary, assessments, result) against a bare loop ``summarise(run_session(sc))`` over
-   the same cases in the same process; best of 3 each. Target: at most +10 %.
+   the same cases in the same process; best of 5 each, interleaved. Both sides run in this one
+   process, so the verdict is on their CPU time (what the runner itself costs); the wall times
+   are printed too. Target: at most +10 %.
 2. ``--jobs 2`` against a serial loop over the same 24 cases (full paper-sim sessions), the pool's
    start-up counted (and warm: a second run on the started workers). Target: at least 1.7x on
    this 2-core machine.
 3. ``--scheduler local:2`` (Dask LocalCluster) against the local pool on the same 24 cases, both
    with their start-up counted, and both again warm. Target: within 15 %.
-   2 and 3 take the best of two interleaved rounds (the machine may be shared).
+   2 and 3 take the best of three interleaved rounds (the machine may be shared).
+
+This machine is a virtual machine whose host takes CPU time from it now and then ("steal" in
+/proc/stat): the block prints how much it took during the measurement, since a stolen slice
+lands on one side of a ratio and not the other.
 4. Worker memory: the resident set of one pool worker after 50 and after 500 short cases.
    Target: within 50 MB.
 
@@ -60,10 +66,11 @@ def _cases(n_per_subject: int, duration: float | None):
     return [SuiteCase(Path("bench.toml"), "bench.toml", c, list(sc.expect), i) for i, c in enumerate(expand(sc))]
 
 
-def _bare(cases, fmu_dir=None):
-    """A bare loop; with ``fmu_dir``, ``run_session(..., build=False)`` as the runner's workers call it."""
+def _bare(cases, fmu_dir=None, cpu=False):
+    """A bare loop; with ``fmu_dir``, ``run_session(..., build=False)`` as the runner's workers call it.
+    Its wall time, or ``(wall, CPU)`` with ``cpu``."""
     from kafsim.orchestrator.session import run_session, summarise
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         for c in cases:
@@ -71,7 +78,19 @@ def _bare(cases, fmu_dir=None):
                 summarise(run_session(c.case.scenario))
             else:
                 summarise(run_session(c.case.scenario, fmu_dir=fmu_dir, build=False))
-    return time.perf_counter() - t0
+    wall, c = time.perf_counter() - t0, time.process_time() - c0
+    return (wall, c) if cpu else wall
+
+
+def _runner_cpu(cases, fmus):
+    """``(wall, CPU)`` of a Runner with ``jobs=1`` over ``cases`` in this process (start-up included)."""
+    from kafsim.orchestrator.runner import Runner
+    from kafsim.orchestrator.suite import make_tasks
+    t0, c0 = time.perf_counter(), time.process_time()
+    with Runner(fmus, jobs=1) as r:
+        out = r.run(make_tasks(cases, fmus))
+    assert len(out.results) == len(cases) and all(x.passed for x in out.results.values()), "a case failed"
+    return time.perf_counter() - t0, time.process_time() - c0
 
 
 def _runner(cases, fmus, **kw):
@@ -94,6 +113,7 @@ def main(argv=None) -> int:
     ap.add_argument("--write-docs", action="store_true", help="rewrite the sweep-speed block of docs/cosimulation.md")
     args = ap.parse_args(argv)
     import docblocks
+    from docblocks import steal_ms
     from kafsim.orchestrator.runner import Runner, fmu_set
     from kafsim.orchestrator.suite import make_tasks
     machine = docblocks.machine_state()
@@ -107,19 +127,22 @@ def main(argv=None) -> int:
     # 1. overhead per case, in one process
     few = _cases(4, 20.0)                       # 12 cases of 20 s
     _bare(few[:2])                               # warm the caches on both sides
+    steal0 = steal_ms()
     bare, bare_nb, runner = [], [], []
-    for _ in range(3):                          # interleaved, best of 3 each
-        bare.append(_bare(few))
-        bare_nb.append(_bare(few, Path(fmus.source_dir)))
-        runner.append(_runner(few, fmus, jobs=1)[0])
-    bare, bare_nb, runner = min(bare), min(bare_nb), min(runner)
-    r1, r1nb = runner / bare - 1, runner / bare_nb - 1
-    say(f"| runner overhead per case, in one process ({len(few)} cases of 20 s, best of 3) | "
-        f"{r1 * 100:+.1f} % against `run_session(sc)` ({runner / len(few) * 1e3:.0f} vs {bare / len(few) * 1e3:.0f} ms "
-        f"per case); {r1nb * 100:+.1f} % against `run_session(sc, build=False)` ({bare_nb / len(few) * 1e3:.0f} ms) | "
+    for _ in range(5):                          # interleaved, best of 5 each
+        bare.append(_bare(few, cpu=True))
+        bare_nb.append(_bare(few, Path(fmus.source_dir), cpu=True))
+        runner.append(_runner_cpu(few, fmus))
+    (bw, bc), (nw, nc), (rw, rc) = (tuple(min(x[i] for x in side) for i in (0, 1)) for side in (bare, bare_nb, runner))
+    r1, r1nb = rc / bc - 1, rc / nc - 1
+    n = len(few)
+    say(f"| runner overhead per case, in one process ({n} cases of 20 s, best of 5, CPU time) | "
+        f"{r1 * 100:+.1f} % against `run_session(sc)` ({rc / n * 1e3:.0f} vs {bc / n * 1e3:.0f} ms CPU per case); "
+        f"{r1nb * 100:+.1f} % against `run_session(sc, build=False)` ({nc / n * 1e3:.0f} ms); wall "
+        f"{(rw / bw - 1) * 100:+.1f} % / {(rw / nw - 1) * 100:+.1f} % | "
         f"at most +10 % | {'met' if max(r1, r1nb) <= 0.10 else 'NOT met'} |")
 
-    # 2. and 3. on 24 full sessions: serial loop, local pool, Dask local:2; best of 2 rounds, interleaved
+    # 2. and 3. on 24 full sessions: serial loop, local pool, Dask local:2; best of 3 rounds, interleaved
     #    (the machine may be shared: each side gets the quieter of two chances)
     many = _cases(8, None)                      # 24 full paper-sim sessions (66 s each)
     try:
@@ -128,7 +151,7 @@ def main(argv=None) -> int:
     except ImportError:
         have_dask = False
     serial, pool, dask = [], [], []
-    for _ in range(2):
+    for _ in range(3):
         serial.append(_bare(many))
         pool.append(_runner(many, fmus, jobs=2))
         if have_dask:
@@ -136,7 +159,7 @@ def main(argv=None) -> int:
     serial_s = min(serial)
     pool_cold, pool_warm = min(p[0] for p in pool), min(p[1] for p in pool)
     r2 = serial_s / pool_cold
-    say(f"| --jobs 2 vs a serial loop, {len(many)} full sessions (pool start-up counted; best of 2) | {r2:.2f}x "
+    say(f"| --jobs 2 vs a serial loop, {len(many)} full sessions (pool start-up counted; best of 3) | {r2:.2f}x "
         f"({pool_cold:.1f} s vs {serial_s:.1f} s; warm pool {serial_s / pool_warm:.2f}x) | at least 1.7x | "
         f"{'met' if r2 >= 1.7 else 'NOT met'} |")
     if have_dask:
@@ -144,7 +167,7 @@ def main(argv=None) -> int:
         r3, r3w = dask_cold / pool_cold - 1, dask_warm / pool_warm - 1
         verdict = "met" if max(r3, r3w) <= 0.15 else ("met warm, NOT with start-up" if r3w <= 0.15 else
                                                       ("met with start-up, NOT warm" if r3 <= 0.15 else "NOT met"))
-        say(f"| --scheduler local:2 vs the local pool, same {len(many)} sessions (best of 2) | {r3 * 100:+.1f} % with "
+        say(f"| --scheduler local:2 vs the local pool, same {len(many)} sessions (best of 3) | {r3 * 100:+.1f} % with "
             f"start-up ({dask_cold:.1f} vs {pool_cold:.1f} s), {r3w * 100:+.1f} % warm ({dask_warm:.1f} vs "
             f"{pool_warm:.1f} s) | within 15 % | {verdict} |")
     else:
@@ -159,8 +182,13 @@ def main(argv=None) -> int:
     say(f"| worker memory after 500 vs after 50 cases (one pool worker, 0.5 s sessions) | {m500 - m50:+.1f} MB "
         f"({m50:.0f} -> {m500:.0f} MB resident) | within 50 MB | {'met' if abs(m500 - m50) <= 50 else 'NOT met'} |")
 
+    steal1 = steal_ms()
+    tail = ("" if steal0 is None else
+            f"\n\nThe host took {steal1 - steal0:.0f} ms of CPU time from this machine during these measurements "
+            "(steal, /proc/stat).")
+    print(tail.strip())
     if args.write_docs:
-        body = "| measure | measured | target | |\n|---|---|---|---|\n" + "\n".join(lines)
+        body = "| measure | measured | target | |\n|---|---|---|---|\n" + "\n".join(lines) + tail
         docblocks.write_block("sweep-speed", body, machine)
         print(f"wrote the sweep-speed block ({machine[0]}: {machine[1]})")
     return 0

@@ -29,6 +29,7 @@ import datetime as _dt
 import hashlib
 import importlib
 import os
+import time
 import re
 import sys
 from dataclasses import dataclass
@@ -156,16 +157,51 @@ def inputs_digest(globs) -> str:
     return h.hexdigest()[:12]
 
 
-def machine_state(threshold: float = 0.3) -> tuple[str, str]:
-    """``("quiet" | "loaded", detail)`` from the 1-minute load average per core, read now.
+def _cpu_times() -> tuple[int, int] | None:
+    """(busy, total) jiffies of all CPUs from /proc/stat (steal counts as neither), or None."""
+    try:
+        with open("/proc/stat") as f:
+            v = [int(x) for x in f.readline().split()[1:]]
+    except (OSError, ValueError):
+        return None
+    user, nice, system, idle, iowait, irq, softirq = v[:7]
+    busy = user + nice + system + irq + softirq
+    return busy, busy + idle + iowait
 
-    A benchmark calls this before it starts; quiet means less than ``threshold`` runnable
-    processes per core besides itself.
+
+def machine_state(threshold: float = 0.3, sample_s: float = 1.0) -> tuple[str, str]:
+    """``("quiet" | "loaded", detail)``, read now, before a benchmark starts.
+
+    Quiet means that the other processes of the machine kept less than ``threshold`` CPUs busy
+    per core over the ``sample_s`` seconds this call sleeps (from /proc/stat). The 1-minute load
+    average is printed beside it but not used: it still counts a benchmark that ended a minute
+    ago. Without /proc/stat, the load average per core decides.
     """
-    load1 = os.getloadavg()[0]
     cores = os.cpu_count() or 1
+    load1 = os.getloadavg()[0]
+    a = _cpu_times()
+    if a is not None:
+        time.sleep(sample_s)
+        b = _cpu_times()
+        if b is not None and b[1] > a[1]:
+            busy = (b[0] - a[0]) / (b[1] - a[1]) * cores
+            state = "quiet" if busy / cores < threshold else "loaded"
+            return state, f"other processes kept {busy:.2f} of {cores} CPUs busy over {sample_s:g} s; load {load1:.2f}"
     state = "quiet" if load1 / cores < threshold else "loaded"
     return state, f"load {load1:.2f} on {cores} cores"
+
+
+def steal_ms() -> float | None:
+    """CPU time the hypervisor has taken from this virtual machine's CPUs so far (the ``steal``
+    field of /proc/stat, all CPUs, in ms), or None where the kernel does not report it. A
+    benchmark prints the difference over its measurement: a stolen slice lands on one side of a
+    ratio and not the other, and no process on the machine shows it in the load average."""
+    try:
+        with open("/proc/stat") as f:
+            fields = f.readline().split()
+        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
+    except (OSError, IndexError, ValueError):
+        return None
 
 
 def header_fields(body: str) -> dict | None:

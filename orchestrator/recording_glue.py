@@ -22,10 +22,22 @@ def default_recording_path(sc) -> Path:
 
 
 def _git_revision() -> str:
+    """The kafsim checkout's commit, with ``-dirty`` when tracked files differ from it; ``unknown``
+    for an installed wheel (even one inside somebody else's git repository) or without git."""
+    here = Path(__file__).resolve()
+
+    def git(*args):
+        out = subprocess.run(["git", *args], capture_output=True, text=True, timeout=5, cwd=here.parent)
+        return out.stdout.strip() if out.returncode == 0 else None
+
     try:
-        out = subprocess.run(["git", "rev-parse", "HEAD"], capture_output=True, text=True, timeout=5,
-                             cwd=Path(__file__).resolve().parent)
-        return out.stdout.strip() if out.returncode == 0 else "unknown"
+        top = git("rev-parse", "--show-toplevel")
+        if top is None or Path(top).resolve() / "orchestrator" / here.name != here:
+            return "unknown"
+        rev = git("rev-parse", "HEAD")
+        if rev is None:
+            return "unknown"
+        return rev + ("-dirty" if git("status", "--porcelain", "--untracked-files=no") else "")
     except (OSError, subprocess.SubprocessError):
         return "unknown"
 

@@ -311,6 +311,16 @@ class _ProcessPool:
         self.pool.shutdown(wait=True, cancel_futures=cancel)
 
 
+#: Dask settings for the workers of ``--scheduler local:N``. A worker's statistical profiler samples
+#: every thread's stack 100 times a second and its system monitor polls psutil twice a second;
+#: on two cores shared by two busy workers these threads took about 10 % of the CPU from the
+#: sessions (measured: tasks' wall time +10 to +20 % against the process pool; with these,
+#: +1 to +7 %). kafsim never reads either. An existing cluster (``tcp://...``) keeps its own
+#: configuration: docs/cosimulation.md says how its operator sets the same.
+LOCAL_CLUSTER_CONFIG = {"distributed.worker.profile.enabled": False,
+                        "distributed.admin.system-monitor.interval": "2s"}
+
+
 class _Dask:
     def __init__(self, kind: str, where, fmus: FmuSet):
         try:
@@ -324,11 +334,13 @@ class _Dask:
         if kind == "local":
             import logging
             self._tmp = tempfile.mkdtemp(prefix="kafsim-dask-")
-            dask.config.set({"temporary-directory": self._tmp, "distributed.worker.daemon": False})
-            self.cluster = LocalCluster(n_workers=where, threads_per_worker=1, processes=True,
-                                        dashboard_address=None, silence_logs=logging.ERROR,
-                                        local_directory=self._tmp)
-            self.client = Client(self.cluster)
+            # the nannies take the configuration with them when they are made: the caller's stays as it was
+            with dask.config.set({"temporary-directory": self._tmp, "distributed.worker.daemon": False,
+                                  **LOCAL_CLUSTER_CONFIG}):
+                self.cluster = LocalCluster(n_workers=where, threads_per_worker=1, processes=True,
+                                            dashboard_address=None, silence_logs=logging.ERROR,
+                                            local_directory=self._tmp)
+                self.client = Client(self.cluster)
             self.name = f"Dask LocalCluster, {where} workers"
         else:
             try:

@@ -103,3 +103,17 @@ def test_killing_the_board_mid_session_ends_the_run_cleanly(tmp_path):
     got = json.loads(ins.stdout)
     assert any(e["level"] == "ERROR" and "run aborted" in e["text"] for e in got["events"])
     assert 0.0 < got["duration_s"] < 60
+
+
+def test_the_command_line_controller_overrides_the_scenario_files_either_way():
+    """`--controller fmu` runs the FMU for a scenario that names the emulated board (it used to be taken
+    for "not given"), `--controller emulator` the board for one that names none, and without the flag
+    the scenario's own choice stands."""
+    from tests.cli_helpers import kafsim
+    board = REPO / "scenarios" / "board-emulator.toml"          # [scenario] controller = "emulator"
+    link = "serial link:"
+    for args, on_board in (([str(board)], True), ([str(board), "--controller", "fmu"], False),
+                           (["paper-sim", "--controller", "emulator"], True), (["paper-sim"], False)):
+        proc = kafsim("run", *args, "--duration", "0.2", "--no-record", "--quiet")
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        assert (link in proc.stdout) is on_board, args

@@ -412,3 +412,32 @@ def test_many_and_long_events_in_one_chunk(tmp_path):
     got = read_recording(path)
     assert sorted(e.text for e in got.events()) == sorted(texts)
     assert np.array_equal(got.joint_states("/joint_states/measured").t_ns, t_ns)
+
+
+def test_git_revision_is_this_checkouts_commit_marked_dirty_and_unknown_outside_it(tmp_path):
+    """The recording's ``git_revision`` names kafsim's own commit (``-dirty`` when tracked files differ)
+    and ``unknown`` for a copy of kafsim inside somebody else's git repository (an installed wheel in
+    a project's venv): never that repository's commit."""
+    import importlib.util
+    import shutil
+    import subprocess
+    from kafsim.orchestrator import recording_glue
+    from tests.cli_helpers import REPO
+
+    def git(*args, cwd=REPO):
+        return subprocess.run(["git", *args], cwd=cwd, capture_output=True, text=True, check=True).stdout.strip()
+
+    head = git("rev-parse", "HEAD")
+    dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
+    assert recording_glue._git_revision() == head + ("-dirty" if dirty else "")
+
+    other = tmp_path / "project"
+    (other / "venv" / "kafsim" / "orchestrator").mkdir(parents=True)
+    copy = other / "venv" / "kafsim" / "orchestrator" / "recording_glue.py"
+    shutil.copy(recording_glue.__file__, copy)
+    git("init", "-q", cwd=other)
+    git("-c", "user.name=x", "-c", "user.email=x@y", "commit", "-q", "--allow-empty", "-m", "theirs", cwd=other)
+    spec = importlib.util.spec_from_file_location("glue_copy", copy)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod._git_revision() == "unknown"

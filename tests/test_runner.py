@@ -206,6 +206,28 @@ def test_the_same_sweep_gives_bit_identical_rows_serially_with_jobs_2_and_on_loc
     assert "Dask LocalCluster, 2 workers" in proc.stdout
 
 
+def _worker_settings():
+    import dask
+    return (dask.config.get("distributed.worker.profile.enabled"),
+            dask.config.get("distributed.admin.system-monitor.interval"))
+
+
+def test_a_local_cluster_runs_its_workers_without_the_profiler_and_with_a_slow_system_monitor():
+    """The setting that keeps Dask's own threads from taking CPU from the sessions reaches the worker
+    processes (docs/cosimulation.md, "Execution"), and leaves the caller's Dask configuration as it was."""
+    import dask
+    import distributed  # noqa: F401 - its defaults enter Dask's configuration on import
+    from kafsim.orchestrator.runner import LOCAL_CLUSTER_CONFIG, Runner, fmu_set
+    before = _worker_settings()
+    with Runner(fmu_set(), scheduler="local:1") as r:
+        r._get(2)
+        seen = r._backend.client.run(_worker_settings)
+    assert list(seen.values()) == [(False, "2s")]
+    assert LOCAL_CLUSTER_CONFIG == {"distributed.worker.profile.enabled": False,
+                                    "distributed.admin.system-monitor.interval": "2s"}
+    assert _worker_settings() == before == (True, dask.config.get("distributed.admin.system-monitor.interval"))
+
+
 def test_parquet_rows_equal_the_csv_and_the_plot_is_written(mc):
     import pyarrow.parquet as pq
     d, serial = mc

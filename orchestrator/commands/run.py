@@ -30,9 +30,10 @@ def register(sub):
     p.add_argument("--order", choices=["firmware", "jacobi"], help="co-simulation step order (docs/cosimulation.md)")
     p.add_argument("--no-quantisation", action="store_true",
                    help="ideal encoders, ADC and PWM (24-bit resolution on every stage)")
-    p.add_argument("--controller", default="fmu", metavar="fmu|emulator|qemu|serial:PORT[@BAUD]",
-                   help="the controller: the FMU (default), the emulated board (firmware built for this PC), "
-                        "the firmware on the Due's Cortex-M3 in QEMU (processor in the loop), or a real board")
+    p.add_argument("--controller", default=None, metavar="fmu|emulator|qemu|serial:PORT[@BAUD]",
+                   help="the controller: the FMU, the emulated board (firmware built for this PC), "
+                        "the firmware on the Due's Cortex-M3 in QEMU (processor in the loop), or a real board "
+                        "(default: the scenario's [scenario] controller, else the FMU)")
     p.add_argument("--controller-fmu", metavar="PATH.fmu",
                    help="run this controller FMU in the controller's place (any FMU with KafController's "
                         "interface, e.g. from `kafsim export-controller`)")
@@ -67,8 +68,11 @@ def _resolve(args):
     if args.no_quantisation:
         from kafsim.orchestrator.transforms import QuantisationConfig
         sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False, 0.0, sc.quantisation.seed))
-    if args.controller not in ("fmu", "emulator", "qemu") and not args.controller.startswith("serial:"):
+    if args.controller is not None and args.controller not in ("fmu", "emulator", "qemu") \
+            and not args.controller.startswith("serial:"):
         raise InputError("--controller", args.controller, "fmu, emulator, qemu or serial:PORT[@BAUD]")
+    if args.controller is None:
+        args.controller = sc.controller_kind
     if getattr(args, "controller_fmu", None):
         from kafsim.orchestrator.session import check_controller_fmu
         check_controller_fmu(args.controller_fmu)
@@ -124,7 +128,7 @@ def run(args) -> int:
     try:
         with progress(f"{sc.name} (subject {sc.subject or 'custom'})", round(length * 1e6 / sc.tick_us),
                       quiet=args.quiet) as advance:
-            res = run_session(sc, controller=args.controller if args.controller != "fmu" else sc.controller_kind,
+            res = run_session(sc, controller=args.controller,
                               duration_s=args.duration, recorder=recorder, progress=advance,
                               controller_fmu=getattr(args, "controller_fmu", None), realtime=args.realtime)
     finally:

@@ -83,6 +83,11 @@ _TRIP_COLOR, _FAULT_COLOR, _CUT_COLOR = (255, 60, 60), (255, 190, 40), (200, 200
 CAMERA = {"position": (1.05, 0.60, -0.08), "look_target": (0.0, 0.10, -0.33), "eye_up": (0.0, 0.0, 1.0)}
 
 
+
+def _short_revision(rev: str) -> str:
+    """A commit's first 12 hex digits, keeping a ``-dirty`` mark."""
+    return rev[:12] + ("-dirty" if rev.endswith("-dirty") else "")
+
 def entity(label: str, *parts: str) -> str:
     """Entity path of a session's series: ``/joints/theta/measured`` or ``/A/joints/...``."""
     return "/" + "/".join(([label] if label else []) + list(parts))
@@ -292,7 +297,7 @@ def summary_markdown(summaries: list[dict], labels: list[str]) -> str:
                 lines[-1] += "  "                  # a line break, not a new paragraph
             lines.append(f"{'  ' if two else ''}{'- ' if two else ''}recorded {ident.get('start_time_utc', '?')} on "
                          f"{ident.get('host', '?')}, kafsim {ident.get('kafsim_version', '?')}, "
-                         f"git {ident.get('git_revision', '?')[:12]} (all in the recording properties)")
+                         f"git {_short_revision(ident.get('git_revision', '?'))} (all in the recording properties)")
             if not two:
                 lines.append("")
         if s["trip"]:
