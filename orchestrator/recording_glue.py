@@ -42,8 +42,12 @@ def _git_revision() -> str:
         return "unknown"
 
 
-def run_metadata(sc) -> dict[str, str]:
-    """Everything needed to reproduce the run (MCAP metadata record ``kafsim``)."""
+def run_metadata(sc, fmu_dir=None, controller_fmu=None) -> dict[str, str]:
+    """Everything needed to reproduce the run (MCAP metadata record ``kafsim``).
+
+    The ``<FMU>_guid`` / ``<FMU>_sha256`` keys name the FMUs the session runs: those in ``fmu_dir``
+    (a runner worker's FMUs by hash) or the default build, and ``controller_fmu`` in the
+    controller's place (``kafsim run --controller-fmu``)."""
     from importlib.metadata import version
     from fmpy import read_model_description
     from kafsim.fmus.rig import build_all
@@ -54,15 +58,21 @@ def run_metadata(sc) -> dict[str, str]:
             "controller_parameters": json.dumps(controller_parameters(sc), sort_keys=True),
             "quantisation": json.dumps(sc.quantisation.__dict__, sort_keys=True),
             "faults": json.dumps([f.__dict__ for f in sc.faults])}
-    for name, path in build_all().items():
-        if path.suffix == ".fmu":
-            meta[f"{name}_guid"] = read_model_description(str(path)).guid
-            meta[f"{name}_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
+    if fmu_dir is None:
+        files = {name: path for name, path in build_all().items() if path.suffix == ".fmu"}
+    else:
+        files = {path.stem: path for path in sorted(Path(fmu_dir).glob("*.fmu"))}
+    if controller_fmu is not None:
+        files["KafController"] = Path(controller_fmu)
+    for name, path in files.items():
+        meta[f"{name}_guid"] = read_model_description(str(path)).guid
+        meta[f"{name}_sha256"] = hashlib.sha256(path.read_bytes()).hexdigest()
     return meta
 
 
-def open_recorder(path, sc):
-    """(SessionRecorder, path) for scenario ``sc``; ``path`` None gives the default name."""
+def open_recorder(path, sc, fmu_dir=None, controller_fmu=None):
+    """(SessionRecorder, path) for scenario ``sc``; ``path`` None gives the default name;
+    ``fmu_dir`` and ``controller_fmu`` as the session gets them (:func:`run_metadata`)."""
     import warnings
     from kafsim.fmus.plant.model import plant_parameters
     from kafsim.orchestrator.recording import SessionRecorder
@@ -72,6 +82,6 @@ def open_recorder(path, sc):
         warnings.simplefilter("ignore")
         z_B = plant_parameters(sc.subject, sc.mass, sc.height).rb[40]   # the subject's ankle point
     rec = SessionRecorder(p, scenario_name=sc.name, tick_ns=sc.tick_us * 1000, z_B=z_B,
-                          metadata=run_metadata(sc), scenario_text=sc.text or None,
+                          metadata=run_metadata(sc, fmu_dir, controller_fmu), scenario_text=sc.text or None,
                           scenario_filename=sc.path.name if sc.path else f"{sc.name}.toml")
     return rec, p

@@ -205,7 +205,8 @@ def run_case(task: CaseTask, blobs: dict | None = None) -> CaseResult:
         if task.record:
             from kafsim.orchestrator.recording_glue import open_recorder
             tmpdir = tempfile.mkdtemp(prefix="kafsim-case-")
-            recorder, rec_path = open_recorder(Path(tmpdir) / f"{sc.name}_case{case.index}.mcap", sc)
+            recorder, rec_path = open_recorder(Path(tmpdir) / f"{sc.name}_case{case.index}.mcap", sc,
+                                              fmu_dir=fmu_dir)
         try:
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")          # subject 1's extrapolation warning: in the docs

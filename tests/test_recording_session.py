@@ -441,3 +441,38 @@ def test_git_revision_is_this_checkouts_commit_marked_dirty_and_unknown_outside_
     mod = importlib.util.module_from_spec(spec)
     spec.loader.exec_module(mod)
     assert mod._git_revision() == "unknown"
+
+
+def test_recording_metadata_names_the_fmus_the_session_ran(tmp_path):
+    """``<FMU>_sha256`` / ``_guid`` describe the FMUs actually run: a worker's FMUs by hash (``fmu_dir``)
+    and a ``--controller-fmu`` in the controller's place, not whatever the default build holds."""
+    import hashlib
+    import shutil
+    from fmpy import read_model_description
+    from kafsim.fmus.rig import build_all
+    from kafsim.orchestrator.recording_glue import run_metadata
+    from kafsim.orchestrator.scenario import load_scenario
+
+    def sha(p):
+        return hashlib.sha256(p.read_bytes()).hexdigest()
+
+    built = build_all()
+    sc = load_scenario("paper-sim")
+    default = run_metadata(sc)
+    assert default["KafPlant_sha256"] == sha(built["KafPlant"])
+    assert default["KafController_sha256"] == sha(built["KafController"])
+
+    other = tmp_path / "other.fmu"                       # any other FMU stands in for a user's controller
+    shutil.copy(built["KafBoardIO"], other)
+    meta = run_metadata(sc, controller_fmu=other)
+    assert meta["KafController_sha256"] == sha(other) != default["KafController_sha256"]
+    assert meta["KafController_guid"] == read_model_description(str(other)).guid
+    assert meta["KafPlant_sha256"] == default["KafPlant_sha256"]
+
+    worker = tmp_path / "by-hash"
+    worker.mkdir()
+    shutil.copy(built["KafPlant"], worker / "KafPlant.fmu")
+    shutil.copy(built["KafBoardIO"], worker / "KafController.fmu")   # differs from the default build
+    meta = run_metadata(sc, fmu_dir=worker)
+    assert meta["KafController_sha256"] == sha(worker / "KafController.fmu") != default["KafController_sha256"]
+    assert "KafBoardIO_sha256" not in meta                    # only what the worker holds

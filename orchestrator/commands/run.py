@@ -159,7 +159,7 @@ def _recorder(args, sc):
         from kafsim.orchestrator.recording_glue import open_recorder
     except ImportError:
         return None, None
-    return open_recorder(args.record, sc)
+    return open_recorder(args.record, sc, controller_fmu=getattr(args, "controller_fmu", None))
 
 
 def _print_report(res, summary):
