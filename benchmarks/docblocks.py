@@ -29,9 +29,9 @@ import datetime as _dt
 import hashlib
 import importlib
 import os
-import time
 import re
 import sys
+import time
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -157,12 +157,21 @@ def inputs_digest(globs) -> str:
     return h.hexdigest()[:12]
 
 
-def _cpu_times() -> tuple[int, int] | None:
-    """(busy, total) jiffies of all CPUs from /proc/stat (steal counts as neither), or None."""
+def _proc_stat_cpu() -> list[int] | None:
+    """The all-CPUs line of /proc/stat as numbers (user, nice, system, idle, iowait, irq, softirq,
+    steal, ...; in clock ticks), or None where there is none."""
     try:
         with open("/proc/stat") as f:
             v = [int(x) for x in f.readline().split()[1:]]
     except (OSError, ValueError):
+        return None
+    return v if len(v) >= 8 else None
+
+
+def _cpu_times() -> tuple[int, int] | None:
+    """(busy, total) clock ticks of all CPUs (steal counts as neither), or None."""
+    v = _proc_stat_cpu()
+    if v is None:
         return None
     user, nice, system, idle, iowait, irq, softirq = v[:7]
     busy = user + nice + system + irq + softirq
@@ -196,12 +205,8 @@ def steal_ms() -> float | None:
     field of /proc/stat, all CPUs, in ms), or None where the kernel does not report it. A
     benchmark prints the difference over its measurement: a stolen slice lands on one side of a
     ratio and not the other, and no process on the machine shows it in the load average."""
-    try:
-        with open("/proc/stat") as f:
-            fields = f.readline().split()
-        return int(fields[8]) * 1000.0 / os.sysconf("SC_CLK_TCK")
-    except (OSError, IndexError, ValueError):
-        return None
+    v = _proc_stat_cpu()
+    return None if v is None else v[7] * 1000.0 / os.sysconf("SC_CLK_TCK")
 
 
 def header_fields(body: str) -> dict | None:
