@@ -1,0 +1,897 @@
+"""``kafsim identify``: fit the plant's parameters to recorded sessions (issue 25).
+
+The plant core (``fmus/plant/src/kaf_plant.c``, through :mod:`kafsim.fmus.plant.model`) is replayed
+against what a recording holds: the PWM duty of every tick, the supply (12 V, or the scenario's
+``supply_drop`` faults), the subject and the plant parameters of the recording's scenario (its
+metadata). Its outputs go through the board's sensor model (encoder shaft -> counts, ACS712 ->
+ADC codes, docs/model.md "Sensors") and are compared with the recorded encoder counts and ADC
+codes. :func:`scipy.optimize.least_squares` (trust-region reflective, bounds from the plant FMU's
+variable table) fits the named parameters.
+
+**Multiple shooting.** An open-loop replay of a whole session drifts (a 1 % torque error moves the
+joints by many encoder counts over a minute), so the session is cut into segments of
+:data:`SEGMENT_S` and each segment is re-started from the state the *sensors* recorded at its
+start: angles from the encoder counts (the middle of the count's interval), rates from a local
+quadratic fit of those angles (:data:`RATE_WINDOW` ticks either side), currents from the mean of
+the ADC codes around the start. The first :data:`BURN_IN` ticks of a segment are not compared (the
+start state's error decays within a few ms: L/R = 1 ms, mechanical time constants ~30 ms). The
+segments' start states are not fitted (classical multiple shooting would add 11 unknowns and a
+continuity condition per segment): the sensors measure every state but the rates directly, and
+the rates' error decays within the burn-in. This converges from 10-50 % off in a handful of
+iterations (docs/identification.md).
+
+**Residuals.** A floor has zero derivative almost everywhere, so a residual of quantised against
+quantised values gives the optimiser no gradient. The model's sensor value *before* the floor,
+minus one half (the mean of the floor's error), minus the recorded code is the residual, in counts
+/ LSB, weighted by the channel's expected error (quantisation step / sqrt(12), with the scenario's
+ADC noise). The report gives each channel's RMS against its quantisation step, and ``--validate``
+predicts a held-out session through the board's own quantisation (``fmus/board_io``).
+
+**Intervals.** The residuals are not white (while a joint rests, its encoder's quantisation error
+stays the same for seconds), so the 95 % intervals come from the sandwich covariance
+A^-1 B A^-1 with A = J^T J and B the Newey-West (Bartlett window of one segment) covariance of the
+scores J_t^T r_t, not from (J^T J)^-1 alone, which would be several times too narrow.
+
+Evaluations (a residual vector at one parameter set, or the Jacobian's columns) run in parallel on
+the runner of ``kafsim sweep`` (local process pool or Dask): every task replays some segments.
+"""
+
+from __future__ import annotations
+
+import ctypes
+import json
+import math
+import time
+from dataclasses import dataclass, field
+from functools import lru_cache
+from pathlib import Path
+
+import numpy as np
+
+from kafsim.orchestrator.errors import InputError, KafsimError
+
+__all__ = ["SEGMENT_S", "BURN_IN", "RATE_WINDOW", "CHANNELS", "parameter_table", "check_parameters",
+           "SessionData", "load_session", "Evaluator", "FitResult", "identify", "validate", "replay_session",
+           "NotConvergedError", "write_fitted", "fitted_toml"]
+
+#: segment length of the multiple shooting, s (drift within a segment stays a few counts at 10-50 %
+#: parameter error; shorter segments carry less information on friction and stiffness per start)
+SEGMENT_S = 1.0
+#: ticks at the start of each segment that are not compared (the start state's error decays)
+BURN_IN = 20
+#: ticks either side of a segment's start for its rates (local quadratic fit of the encoder angles)
+RATE_WINDOW = 100
+#: ticks either side of a segment's start whose ADC codes are averaged for its currents
+CURRENT_WINDOW = 2
+#: the sensor channels compared, in residual order
+CHANNELS = ("encoder_theta", "encoder_phi", "encoder_alpha", "encoder_psi", "adc_theta", "adc_phi", "adc_alpha")
+#: relative finite-difference step of the Jacobian (the replay is smooth: tanh friction, no floor)
+FD_REL = 1e-5
+#: plant variables that are not physical parameters of the fit (numerics, the start pose, switches)
+_NOT_FITTABLE = {"max_substep", "substeps", "integrator", "subject", "reduced_model"}
+#: the topics a recording must hold
+NEEDED_TOPICS = {"/motors/duty": "the applied PWM duty", "/sensors/encoder_counts": "the encoder counts",
+                 "/sensors/adc_codes": "the ADC codes"}
+#: default supply of the L298 (the plant FMU's supply_voltage input start value)
+_J3 = ("theta", "phi", "alpha")
+_J4 = ("theta", "phi", "alpha", "psi")
+TWO_PI = 6.28318530717958647692
+
+
+class NotConvergedError(KafsimError):
+    """least_squares stopped without meeting its tolerances; the message says what was reached."""
+
+    exit_code = 1
+
+
+# ------------------------------------------------------------------ the parameters
+def parameter_table() -> dict:
+    """Fittable parameters: name -> plant FMU :class:`Variable` (every Real parameter of KafPlant but
+    the start pose and the integrator's numerics, plus the subject's ``mass`` and ``height``)."""
+    from kafsim.fmus.plant.fmu import variables
+    return {v.name: v for v in variables()
+            if v.causality == "parameter" and v.type == "Real" and v.name not in _NOT_FITTABLE
+            and not v.name.endswith("_start")}
+
+
+def check_parameters(names) -> list[str]:
+    """The ``--params`` list, checked: every name in the table, none twice."""
+    table = parameter_table()
+    out = []
+    for n in names:
+        n = n.strip()
+        if not n:
+            continue
+        if n not in table:
+            raise InputError("--params", n, "plant parameters of the variable table: " + ", ".join(table),
+                             "unknown parameter")
+        if n in out:
+            raise InputError("--params", n, "each parameter once")
+        out.append(n)
+    if not out:
+        raise InputError("--params", ",".join(names), "at least one parameter, e.g. R_theta,tau_c_theta")
+    return out
+
+
+@lru_cache(maxsize=1)
+def _defaults() -> dict:
+    return {name: v.start for name, v in parameter_table().items()}
+
+
+# ------------------------------------------------------------------ one session's data
+@dataclass
+class SessionData:
+    """What the fit uses of one recording (SI units; counts and codes as recorded)."""
+
+    path: str
+    tick_s: float
+    duty: np.ndarray            #: (n, 3) duty applied over tick k -> k+1
+    supply: np.ndarray          #: (n,) L298 supply over tick k -> k+1, V
+    counts: np.ndarray          #: (n, 4) encoder counts sampled at tick k
+    codes: np.ndarray           #: (n, 3) ADC codes sampled at tick k
+    plant: dict                 #: the recording's plant parameters (KafPlant names; subject, mass, height)
+    board: dict                 #: counts_per_rev, index_offset, adc_bits, adc_vref, adc_divider, gain, offset, noise
+    scenario: str = ""
+
+    @property
+    def n(self) -> int:
+        return len(self.duty)
+
+    def segments(self, segment_s: float = SEGMENT_S) -> list[tuple[int, int]]:
+        """(first row, rows) of each segment; the last one takes the rest if it is short."""
+        m = max(int(round(segment_s / self.tick_s)), BURN_IN + 10)
+        starts = list(range(0, self.n - 1, m))
+        segs = [(s, min(m, self.n - 1 - s)) for s in starts]
+        if len(segs) > 1 and segs[-1][1] < m // 2:
+            last = segs.pop()
+            segs[-1] = (segs[-1][0], segs[-1][1] + last[1])
+        return segs
+
+
+def _meta_json(meta: dict, key: str, path):
+    try:
+        return json.loads(meta[key])
+    except (KeyError, json.JSONDecodeError):
+        raise InputError("recording", str(path), "a kafsim recording whose metadata holds the session's "
+                         f"{key} (or give --scenario)", f"metadata key {key!r} missing or unreadable") from None
+
+
+def load_session(path, scenario=None) -> SessionData:
+    """Read one recording (InputError on a missing channel; RecordingError, which names
+    ``kafsim recover``, on a truncated file). ``scenario``: a Scenario whose subject, plant parameters and
+    quantisation replace those of the recording's metadata (e.g. for a recording made elsewhere)."""
+    from kafsim.orchestrator.recording.reader import read_recording
+    from kafsim.orchestrator.transforms import QuantisationConfig
+    rec = read_recording(path)
+    missing = [f"{t} ({what})" for t, what in NEEDED_TOPICS.items() if t not in rec.topics]
+    if missing:
+        raise InputError("recording", str(path), "a recording with the channels " + ", ".join(NEEDED_TOPICS),
+                         "missing: " + ", ".join(missing))
+    t_d, duty, _ = rec.float_arrays("/motors/duty")
+    t_c, counts, _ = rec.float_arrays("/sensors/encoder_counts")
+    t_a, codes, _ = rec.float_arrays("/sensors/adc_codes")
+    n = min(len(t_d), len(t_c), len(t_a))
+    if n < 3 * BURN_IN or not (np.array_equal(t_d[:n], t_c[:n]) and np.array_equal(t_d[:n], t_a[:n])):
+        raise InputError("recording", str(path), "per-tick duty, encoder and ADC messages at the same times "
+                         f"(at least {3 * BURN_IN} ticks)", f"{len(t_d)}, {len(t_c)}, {len(t_a)} messages")
+    if duty.shape[1] != 3 or counts.shape[1] != 4 or codes.shape[1] != 3:
+        raise InputError("recording", str(path), "3 duties, 4 encoder counts and 3 ADC codes per tick")
+    meta = rec.metadata.get("kafsim", {})
+    dts = np.diff(t_d[:n])
+    tick_ns = int(dts[0])
+    if np.any(dts != tick_ns):
+        raise InputError("recording", str(path), "ticks at a constant period", "the tick times are uneven")
+    if scenario is not None:
+        from kafsim.orchestrator.session import plant_parameters_for
+        plant = plant_parameters_for(scenario)
+        q = scenario.quantisation
+        faults = [f.__dict__ for f in scenario.faults]
+        name = scenario.name
+    else:
+        plant = _meta_json(meta, "plant_parameters", path)
+        qd = _meta_json(meta, "quantisation", path)
+        q = QuantisationConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in qd.items()})
+        faults = _meta_json(meta, "faults", path)
+        name = meta.get("scenario", "")
+    supply = np.full(n, _supply_default())
+    for f in faults:
+        if f["kind"] != "supply_drop":
+            raise InputError("recording", str(path), "a session without sensor or motor faults (supply_drop is "
+                             "replayed)", f"the session has a {f['kind']} fault at {f['t_s']:g} s")
+        t = np.arange(n) * tick_ns * 1e-9
+        on = (t >= f["t_s"]) & ((t < f["until_s"]) if f.get("until_s") is not None else True)
+        supply[on] = f["voltage"]
+    bp = q.board_params()
+    board = {"counts_per_rev": int(bp.counts_per_rev), "index_offset": [int(x) for x in bp.index_offset],
+             "adc_bits": int(bp.adc_bits), "adc_vref": float(bp.adc_vref),
+             "adc_divider": [float(x) for x in bp.adc_divider], "adc_gain_error": [float(x) for x in bp.adc_gain_error],
+             "adc_offset": [float(x) for x in bp.adc_offset], "adc_noise_sd": [float(x) for x in bp.adc_noise_sd]}
+    return SessionData(str(path), tick_ns * 1e-9, duty[:n].copy(), supply, counts[:n].copy(), codes[:n].copy(),
+                       dict(plant), board, name)
+
+
+def _supply_default() -> float:
+    from kafsim.fmus.plant.fmu import variables
+    return next(v.start for v in variables() if v.name == "supply_voltage")
+
+
+# ------------------------------------------------------------------ the replay (runs in the workers)
+_P_CACHE: dict = {}
+
+
+def _plant_struct(values: dict):
+    """KafPlantParams for a dict of KafPlant parameter values (the FMU's exit-initialization mapping,
+    kaf_plant_fmu.c, with the subject's body from kaf_plant_default_params)."""
+    from kafsim.fmus.plant import model as pm
+    key = tuple(sorted(values.items()))
+    hit = _P_CACHE.get(key)
+    if hit is not None:
+        return hit
+    v = {**_defaults(), "subject": 2, "reduced_model": True, **values}
+    subject = int(v.get("subject") or 0)
+    mass, height = float(v["mass"]), float(v["height"])
+    if subject:
+        mass, height = pm.subject_presets()[subject]
+        mass, height = float(values.get("mass", mass)), float(values.get("height", height))
+    p = pm.KafPlantParams()
+    if pm.lib().kaf_plant_default_params(ctypes.byref(p), mass, height) != 0:
+        raise FloatingPointError(f"mass = {mass:g} kg, height = {height:g} m give a non-physical body inertia")
+    p.reduced = 1 if v.get("reduced_model", True) else 0
+    for k in ("psi_coupling", "k_theta", "b_theta", "driver_drop"):
+        setattr(p, k, float(v[k]))
+    for i, j in enumerate(_J4):
+        p.stiffness_scale[i] = float(v[f"stiffness_scale_{j}"])
+    for i, j in enumerate(_J3):
+        mo = p.motor[i]
+        mo.Kt, mo.R, mo.L, mo.N = (float(v[f"{f}_{j}"]) for f in ("Kt", "R", "L", "N"))
+        mo.J, mo.b, mo.tau_c = float(v[f"J_{j}"]), float(v[f"b_motor_{j}"]), float(v[f"tau_c_{j}"])
+    sensors = {k: float(v[k]) for k in v if k.startswith(("encoder_offset_", "sensor_", "R_warmup_"))}
+    sensors.update({f"R_{j}": float(v[f"R_{j}"]) for j in _J3})
+    sensors.update({f"N_{j}": float(v[f"N_{j}"]) for j in _J3})
+    out = (p, sensors)
+    if len(_P_CACHE) > 64:
+        _P_CACHE.clear()
+    _P_CACHE[key] = out
+    return out
+
+
+def _start_state(seg: dict, p, s: dict) -> np.ndarray:
+    """The state at a segment's start as the sensors recorded it (encoders, ADC), module docstring."""
+    b = seg["board"]
+    cpr = b["counts_per_rev"]
+    k0 = seg["k0_local"]
+    ang = _angles(seg["counts"], b, s)                 # (rows, 4) joint angles from the counts
+    lo, hi = max(0, k0 - RATE_WINDOW), min(len(ang), k0 + RATE_WINDOW + 1)
+    tt = (np.arange(lo, hi) - k0) * seg["tick_s"]
+    q = ang[k0].copy()
+    qd = np.zeros(4)
+    if hi - lo >= 3:
+        for j in range(4):
+            c = np.polyfit(tt, ang[lo:hi, j], 2)
+            q[j] = c[2]
+            qd[j] = c[1]
+    del cpr
+    lo, hi = max(0, k0 - CURRENT_WINDOW), min(len(ang), k0 + CURRENT_WINDOW + 1)
+    t0 = seg["t0"]
+    cur = _currents(seg["codes"][lo:hi], b, s, t0).mean(axis=0)
+    if p.reduced:
+        q[3], qd[3] = p.psi_coupling * q[1], p.psi_coupling * qd[1]
+    return np.concatenate([q, qd, cur])
+
+
+def _angles(counts, b, s) -> np.ndarray:
+    """Joint angles (rad) at the middle of each recorded count's interval."""
+    cpr = b["counts_per_rev"]
+    shaft = (counts - np.asarray(b["index_offset"], float) + 0.5) * (TWO_PI / cpr)
+    ang = shaft - np.array([s[f"encoder_offset_{j}"] for j in _J4])
+    ang[:, 1] /= s["N_phi"]
+    return ang
+
+
+def _currents(codes, b, s, t) -> np.ndarray:
+    """Motor currents (A) of ADC codes (the middle of each code's interval), inverting the sensor model."""
+    full = 2.0 ** b["adc_bits"]
+    pin = (codes + 0.5 - np.asarray(b["adc_offset"])) / (full * (1.0 + np.asarray(b["adc_gain_error"]))) * b["adc_vref"]
+    v = pin / np.asarray(b["adc_divider"])
+    off = np.array([s[f"sensor_offset_{j}"] + s[f"sensor_offset_drift_{j}"] * t for j in _J3])
+    return (v - off) / np.array([s[f"sensor_sensitivity_{j}"] for j in _J3])
+
+
+def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float) -> np.ndarray:
+    """States after each of ``len(duty)`` ticks from x0 (the plant core's step, what the FMU runs)."""
+    from kafsim.fmus.plant import model as pm
+    lib = pm.lib()
+    nsub = lib.kaf_plant_substeps(tick_s, lib.kaf_plant_default_max_substep(), 1)
+    pp = ctypes.byref(p)
+    # the L298 voltages, through the plant core's driver model, once per distinct (duty, supply)
+    volts = np.empty_like(duty)
+    for j in range(3):
+        u, inv = np.unique(np.stack([duty[:, j], supply]), axis=1, return_inverse=True)
+        vals = np.array([lib.kaf_driver_voltage(pp, float(d), float(vs)) for d, vs in u.T])
+        volts[:, j] = vals[np.asarray(inv).reshape(-1)]
+    x = np.array(x0, dtype=float)
+    D = ctypes.POINTER(ctypes.c_double)
+    xp = x.ctypes.data_as(D)
+    con = (ctypes.c_int * 3)(1, 1, 1)
+    vbuf = (ctypes.c_double * 3)()
+    out = np.empty((len(duty), 11))
+    step = lib.kaf_plant_step
+    warm = [s[f"R_warmup_{j}"] for j in _J3]
+    R0 = [s[f"R_{j}"] for j in _J3]
+    warming = any(w != 0.0 for w in warm)
+    vl = volts.tolist()
+    for k in range(len(duty)):
+        if warming:   # kaf_plant_fmu.c warm_up(): R_j (1 + R_warmup_j t), held at the step's middle
+            tm = t0 + (k + 0.5) * tick_s
+            for j in range(3):
+                p.motor[j].R = R0[j] * (1.0 + warm[j] * tm)
+        vbuf[0], vbuf[1], vbuf[2] = vl[k]
+        if step(pp, xp, vbuf, con, tick_s, nsub):
+            raise FloatingPointError(f"plant replay diverged at t = {t0 + k * tick_s:.3f} s")
+        out[k] = x
+    if warming:
+        for j in range(3):
+            p.motor[j].R = R0[j]
+    return out
+
+
+def _sensor_model(states, s: dict, b: dict, t) -> tuple[np.ndarray, np.ndarray]:
+    """(encoder values before the floor (n, 4), ADC values before the floor (n, 3)) of plant states
+    (the plant FMU's outputs, kaf_plant_fmu.c write_outputs, and the board's sensing, kaf_board_io.c)."""
+    cpr = b["counts_per_rev"]
+    shaft = states[:, :4] + np.array([s[f"encoder_offset_{j}"] for j in _J4])
+    shaft[:, 1] = s["N_phi"] * states[:, 1] + s["encoder_offset_phi"]
+    enc = shaft * cpr / TWO_PI + np.asarray(b["index_offset"], float)
+    volt = np.stack([s[f"sensor_offset_{j}"] + s[f"sensor_offset_drift_{j}"] * t + s[f"sensor_sensitivity_{j}"]
+                     * states[:, 8 + i] for i, j in enumerate(_J3)], axis=1)
+    full = 2.0 ** b["adc_bits"]
+    adc = volt * np.asarray(b["adc_divider"]) / b["adc_vref"] * full * (1.0 + np.asarray(b["adc_gain_error"])) \
+        + np.asarray(b["adc_offset"])
+    return enc, adc
+
+
+def _segment_task(task) -> list:
+    """Worker: residual vectors of some segments at some parameter sets.
+
+    ``task`` = (list of parameter dicts, list of segment dicts, sigma[7]); returns, per parameter set,
+    the concatenated weighted residuals of the segments (or None if the replay diverged)."""
+    values_list, segs, sigma = task
+    out = []
+    for values in values_list:
+        try:
+            p, s = _plant_struct(values)
+            parts = [_segment_residuals(seg, p, s, sigma) for seg in segs]
+            out.append(np.concatenate(parts))
+        except FloatingPointError:
+            out.append(None)
+    return out
+
+
+def _segment_residuals(seg, p, s, sigma, raw: bool = False):
+    x0 = _start_state(seg, p, s)
+    k0, m = seg["k0_local"], seg["m"]
+    states = _simulate(p, s, x0, seg["duty"][k0:k0 + m], seg["supply"][k0:k0 + m], seg["tick_s"], seg["t0"])
+    t = seg["t0"] + np.arange(1, m + 1) * seg["tick_s"]
+    enc, adc = _sensor_model(states, s, seg["board"], t)
+    rec_c = seg["counts"][k0 + 1:k0 + 1 + m]
+    rec_a = seg["codes"][k0 + 1:k0 + 1 + m]
+    r = np.concatenate([enc - 0.5 - rec_c, adc - 0.5 - rec_a], axis=1)[BURN_IN:]
+    r = np.where(seg["mask"][BURN_IN:], r, 0.0)
+    if raw:
+        return r, states, t
+    return (r / sigma).reshape(-1)
+
+
+def _segment_payloads(sess: SessionData, segments_s: float = SEGMENT_S) -> list[dict]:
+    """Each segment with the rows it needs (its own rows and the windows of its start state)."""
+    out = []
+    full = 2 ** sess.board["adc_bits"] - 1
+    for k0, m in sess.segments(segments_s):
+        lo = max(0, k0 - RATE_WINDOW)
+        hi = min(sess.n, k0 + m + 1 + RATE_WINDOW)
+        codes = sess.codes[lo:hi]
+        rec_a = sess.codes[k0 + 1:k0 + 1 + m]
+        mask = np.ones((m, 7), dtype=bool)
+        mask[:, 4:] = (rec_a > 0) & (rec_a < full)      # a saturated ADC code says only "at or beyond"
+        out.append({"k0_local": k0 - lo, "m": m, "t0": k0 * sess.tick_s, "tick_s": sess.tick_s,
+                    "duty": sess.duty[lo:hi], "supply": sess.supply[lo:hi], "counts": sess.counts[lo:hi],
+                    "codes": codes, "board": sess.board, "mask": mask, "k0": k0})
+    return out
+
+
+def sensor_sigma(sess: SessionData) -> np.ndarray:
+    """Each channel's expected residual (counts / LSB): quantisation step / sqrt(12), with the ADC noise."""
+    b = sess.board
+    full = 2.0 ** b["adc_bits"]
+    noise = [b["adc_noise_sd"][i] * b["adc_divider"][i] / b["adc_vref"] * full for i in range(3)]
+    q = 1.0 / math.sqrt(12.0)
+    return np.array([q] * 4 + [math.sqrt(q * q + n * n) for n in noise])
+
+
+# ------------------------------------------------------------------ parallel evaluations on the runner
+class Evaluator:
+    """Residual vectors of many parameter sets, the sessions' segments spread over the runner's workers
+    (``kafsim.orchestrator.runner.Runner``: in this process, a local process pool or Dask)."""
+
+    def __init__(self, sessions: list[SessionData], jobs: int | None = None, scheduler: str | None = None):
+        from kafsim.orchestrator.runner import FmuSet, Runner, parse_scheduler
+        self.sessions = sessions
+        self.payloads = [_segment_payloads(s) for s in sessions]
+        self.sigmas = [sensor_sigma(s) for s in sessions]
+        sched = parse_scheduler(scheduler)
+        self.runner = Runner(FmuSet((), ""), jobs, scheduler)
+        self.workers = sched[1] if sched and sched[0] == "local" else (8 if sched else self.runner.jobs)
+        self.evaluations = 0
+        self.wall_s = 0.0
+
+    def close(self):
+        self.runner.close()
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _map(self, tasks):
+        from kafsim.orchestrator import runner as rn
+        if len(tasks) == 1 or self.workers == 1:
+            return [_segment_task(t) for t in tasks]
+        backend = self.runner._get(len(tasks))
+        if isinstance(backend, rn._InProcess):
+            return [_segment_task(t) for t in tasks]
+        pool = getattr(backend, "pool", None) or backend.executor
+        futs = [pool.submit(_segment_task, t) for t in tasks]
+        return [f.result() for f in futs]
+
+    def residuals(self, values_list: list[dict]) -> list:
+        """Per parameter set: all sessions' weighted residuals concatenated (None: the replay diverged)."""
+        t0 = time.perf_counter()
+        # chunks of segments: enough tasks for every worker
+        nseg = sum(len(p) for p in self.payloads)
+        per = max(1, math.ceil(self.workers / len(values_list)))
+        chunks = []
+        for si, segs in enumerate(self.payloads):
+            k = max(1, round(per * len(segs) / nseg)) if per > 1 else 1
+            size = math.ceil(len(segs) / k)
+            chunks += [(si, segs[i:i + size]) for i in range(0, len(segs), size)]
+        tasks, where = [], []
+        for vi, vals in enumerate(values_list):
+            for ci, (si, segs) in enumerate(chunks):
+                v = {**self.sessions[si].plant, **vals}
+                tasks.append(([v], segs, self.sigmas[si]))
+                where.append((vi, ci))
+        results = self._map(tasks)
+        out = [[None] * len(chunks) for _ in values_list]
+        for (vi, ci), res in zip(where, results):
+            out[vi][ci] = res[0]
+        self.evaluations += len(values_list)
+        self.wall_s += time.perf_counter() - t0
+        return [None if any(r is None for r in row) else np.concatenate(row) for row in out]
+
+
+# ------------------------------------------------------------------ the fit
+@dataclass
+class FitResult:
+    names: list
+    x: np.ndarray
+    x0: np.ndarray
+    lower: np.ndarray
+    upper: np.ndarray
+    cov: np.ndarray
+    stderr: np.ndarray
+    corr: np.ndarray
+    status: str                     #: "identified" / "poorly identified" / "not identifiable" per parameter
+    identifiable: list
+    channel_rms: dict               #: channel -> (rms in counts/LSB, step, expected rms)
+    cost: float
+    nfev: int
+    njev: int
+    message: str
+    wall_s: float
+    recordings: list
+    plant: dict                     #: the [plant] table to write (fitted and the recordings' other keys)
+    subject: dict                   #: mass / height if fitted
+    words: list = field(default_factory=list)   #: what cannot be told apart, in words
+    validation: dict | None = None
+    sessions: list = field(default_factory=list, repr=False)
+
+    def values(self) -> dict:
+        return dict(zip(self.names, map(float, self.x)))
+
+    def ci95(self):
+        return self.x - 1.96 * self.stderr, self.x + 1.96 * self.stderr
+
+
+def _scales(names, x0, table, board) -> np.ndarray:
+    cpr = board["counts_per_rev"]
+    out = []
+    for n, v in zip(names, x0):
+        if abs(v) > 0:
+            out.append(abs(v))
+        elif n.startswith("encoder_offset_"):
+            out.append(TWO_PI / cpr)
+        elif n.startswith(("R_warmup_", "sensor_offset_drift_")):
+            out.append(1e-3)
+        else:
+            out.append(max(1e-3, 0.01 * (table[n].max - table[n].min) if table[n].max is not None else 1.0))
+    return np.array(out)
+
+
+def _newey_west(scores_by_segment, lag: int) -> np.ndarray:
+    """sum over l of Bartlett-weighted autocovariances of the score series (p x p)."""
+    p = scores_by_segment[0].shape[1]
+    B = np.zeros((p, p))
+    for S in scores_by_segment:
+        n = len(S)
+        L = min(lag, n - 1)
+        nfft = 1 << (2 * n - 1).bit_length()
+        F = np.fft.rfft(S, nfft, axis=0)
+        w = 1.0 - np.arange(L + 1) / (L + 1)
+        for a in range(p):
+            cc = np.fft.irfft(np.conj(F[:, a:a + 1]) * F, nfft, axis=0)   # sum_t S_a(t) S_b(t + l)
+            pos = cc[:L + 1]                      # l >= 0
+            neg = cc[nfft - L:][::-1] if L else np.zeros((0, p))   # l = -1 .. -L
+            B[a] += w[0] * pos[0] + (w[1:, None] * pos[1:]).sum(axis=0) + (w[1:, None] * neg).sum(axis=0)
+    return 0.5 * (B + B.T)
+
+
+def identify(recordings, params, *, scenario=None, jobs=None, scheduler=None, max_nfev: int = 40,
+             progress=None, segment_s: float = SEGMENT_S) -> FitResult:
+    """Fit ``params`` (KafPlant names, :func:`parameter_table`) to ``recordings`` (paths). The start is the
+    variable table's catalogue value, or ``scenario``'s [plant] / [subject] value where it sets one."""
+    from scipy.optimize import least_squares
+    names = check_parameters(params)
+    table = parameter_table()
+    sessions = [r if isinstance(r, SessionData) else load_session(r, scenario) for r in recordings]
+    if not sessions:
+        raise InputError("RECORDING", "", "at least one recording")
+    if {"mass", "height"} & set(names):
+        subj = {(s.plant.get("subject"), s.plant.get("mass"), s.plant.get("height")) for s in sessions}
+        if len(subj) > 1:
+            raise InputError("--params", "mass/height", "fitted on recordings of one subject",
+                             f"the recordings have {len(subj)} different subjects")
+    start = {}
+    if scenario is not None:
+        from kafsim.orchestrator.session import plant_parameters_for
+        start = plant_parameters_for(scenario)
+    x0 = []
+    for n in names:
+        if n in start:
+            x0.append(float(start[n]))
+        elif n in ("mass", "height") and sessions[0].plant.get("subject"):
+            from kafsim.fmus.plant.model import subject_presets
+            m, h = subject_presets()[int(sessions[0].plant["subject"])]
+            x0.append(m if n == "mass" else h)
+        else:
+            x0.append(float(table[n].start))
+    x0 = np.array(x0)
+    lower = np.array([table[n].min if table[n].min is not None else -np.inf for n in names], float)
+    upper = np.array([table[n].max if table[n].max is not None else np.inf for n in names], float)
+    x0 = np.clip(x0, lower, upper)
+    scale = _scales(names, x0, table, sessions[0].board)
+    fd = FD_REL * scale
+    t_start = time.perf_counter()
+    n_res = None
+
+    with Evaluator(sessions, jobs, scheduler) as ev:
+        cache = {}
+
+        def vals(x):
+            d = dict(zip(names, map(float, x)))
+            if "mass" in d or "height" in d:
+                d["subject"] = 0
+                for k in ("mass", "height"):
+                    if k not in d:
+                        d[k] = _subject_value(sessions[0].plant, k)
+            return d
+
+        def fun(x):
+            key = x.tobytes()
+            if key not in cache:
+                r = ev.residuals([vals(x)])[0]
+                cache.clear()
+                cache[key] = r if r is not None else np.full(n_res or 1, 1e6)
+            if progress:
+                progress(ev.evaluations, 0.5 * float(cache[key] @ cache[key]), dict(zip(names, x)))
+            return cache[key]
+
+        def jac(x):
+            r0 = fun(x)
+            xs = []
+            steps = []
+            for i in range(len(x)):
+                h = fd[i]
+                xi = x.copy()
+                if xi[i] + h > upper[i]:
+                    h = -h
+                xi[i] += h
+                xs.append(vals(xi))
+                steps.append(h)
+            cols = ev.residuals(xs)
+            J = np.empty((len(r0), len(x)))
+            for i, (c, h) in enumerate(zip(cols, steps)):
+                J[:, i] = 0.0 if c is None else (c - r0) / h
+            return J
+
+        r_init = ev.residuals([vals(x0)])[0]
+        if r_init is None:
+            raise InputError("--params", ",".join(names), "a starting point at which the plant can be replayed",
+                             "the replay diverged at the catalogue values")
+        n_res = len(r_init)
+        res = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale=scale, method="trf",
+                            max_nfev=max_nfev, xtol=1e-6, ftol=1e-8, gtol=1e-8)
+        if res.status <= 0:
+            reached = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, res.x))
+            raise NotConvergedError(
+                f"the fit did not converge in {res.nfev} evaluations ({res.message}); reached: {reached}; "
+                f"cost {res.cost:.6g} (start {0.5 * float(r_init @ r_init):.6g}); try fewer parameters, "
+                "or a --scenario whose [plant] starts closer")
+        J = jac(res.x)
+        r = fun(res.x)
+        wall = time.perf_counter() - t_start
+        njev = res.njev or 0
+        nfev = res.nfev
+        x = res.x
+        # per-channel RMS and the sandwich covariance
+        p = len(names)
+        A = J.T @ J
+        scores, chan = [], {c: [] for c in CHANNELS}
+        off = 0
+        for si, segs in enumerate(ev.payloads):
+            sig = ev.sigmas[si]
+            for seg in segs:
+                rows = (seg["m"] - BURN_IN)
+                rr = r[off:off + rows * 7].reshape(rows, 7)
+                JJ = J[off:off + rows * 7].reshape(rows, 7, p)
+                scores.append(np.einsum("tc,tcp->tp", rr, JJ))
+                for c, name in enumerate(CHANNELS):
+                    m = seg["mask"][BURN_IN:, c]
+                    chan[name].append(rr[m, c] * sig[c])
+                off += rows * 7
+        lag = max(1, int(round(segment_s / sessions[0].tick_s)))
+        B = _newey_west(scores, lag)
+    try:
+        Ainv = np.linalg.pinv(A, rcond=1e-12)
+    except np.linalg.LinAlgError:
+        Ainv = np.full((p, p), np.inf)
+    cov = Ainv @ B @ Ainv
+    sd = np.sqrt(np.clip(np.diag(cov), 0, None))
+    ok = sd > 0
+    corr = np.full((p, p), np.nan)
+    corr[np.ix_(ok, ok)] = cov[np.ix_(ok, ok)] / np.outer(sd[ok], sd[ok])
+    # identifiability: an eigen-direction of A that the data do not see, and the relative intervals
+    evals, evecs = np.linalg.eigh(A / np.outer(1 / scale, 1 / scale) if False else (A * np.outer(scale, scale)))
+    blind = evals < 1e-10 * max(evals.max(), 1e-300)
+    status = []
+    for i, n in enumerate(names):
+        hw = 1.96 * sd[i]
+        rel = hw / max(abs(x[i]), scale[i] if x[i] == 0 else 0, 1e-300)
+        in_blind = any(blind[k] and abs(evecs[i, k]) > 0.3 for k in range(p))
+        if in_blind or not np.isfinite(hw) or rel > 0.5:
+            status.append("not identifiable")
+        elif rel > 0.05:
+            status.append("poorly identified")
+        else:
+            status.append("identified")
+    words = []
+    for a in range(p):
+        for b in range(a + 1, p):
+            rab = corr[a, b]
+            if np.isfinite(rab) and abs(rab) >= 0.9:
+                words.append(f"{names[a]} and {names[b]} cannot be told apart well from these recordings "
+                             f"(correlation {rab:+.2f}): the data fix a combination of the two "
+                             f"({'their ratio' if rab > 0 else 'their sum-like trade-off'}), each alone less so")
+    for i, n in enumerate(names):
+        if status[i] == "not identifiable":
+            words.append(f"{n} is not identifiable from these recordings (95 % interval +-{1.96 * sd[i]:.3g}, "
+                         f"value {x[i]:.4g}): they do not excite it enough")
+    channel_rms = {}
+    for c, name in enumerate(CHANNELS):
+        v = np.concatenate(chan[name]) if chan[name] else np.zeros(0)
+        channel_rms[name] = (float(np.sqrt(np.mean(v * v))) if len(v) else float("nan"), 1.0,
+                             float(ev.sigmas[0][c]))
+    plant = {}
+    base = sessions[0].plant
+    for k, v in base.items():
+        if k not in ("subject", "mass", "height"):
+            plant[k] = v
+    subject = {}
+    for n, v in zip(names, x):
+        if n in ("mass", "height"):
+            subject[n] = float(v)
+        else:
+            plant[n] = float(v)
+    return FitResult(names, x, x0, lower, upper, cov, sd, corr, status, [s == "identified" for s in status],
+                     channel_rms, float(res.cost), nfev, njev, str(res.message), wall,
+                     [s.path for s in sessions], plant, subject, words, None, sessions)
+
+
+def _subject_value(plant: dict, key: str) -> float:
+    from kafsim.fmus.plant.model import subject_presets
+    if plant.get(key) is not None:
+        return float(plant[key])
+    m, h = subject_presets()[int(plant.get("subject") or 2)]
+    return m if key == "mass" else h
+
+
+# ------------------------------------------------------------------ prediction and validation
+def replay_session(sess: SessionData, values: dict, segment_s: float | None = SEGMENT_S) -> dict:
+    """The plant replayed on ``sess`` with ``values`` (segments of ``segment_s`` restarted from the recorded
+    sensors; None: one open-loop replay of the whole session). Returns the predicted encoder counts and
+    ADC codes *through the board's own quantisation* (``fmus/board_io``, noise-free) and the states."""
+    from kafsim.fmus.board_io import model as bm
+    v = {**sess.plant, **values}
+    p, s = _plant_struct(v)
+    segs = _segment_payloads(sess, segment_s if segment_s else sess.n * sess.tick_s * 2)
+    n = sess.n
+    states = np.full((n, 11), np.nan)
+    for seg in segs:
+        x0 = _start_state(seg, p, s)
+        k0, m = seg["k0"], seg["m"]
+        states[k0] = x0
+        states[k0 + 1:k0 + 1 + m] = _simulate(p, s, x0, seg["duty"][seg["k0_local"]:seg["k0_local"] + m],
+                                              seg["supply"][seg["k0_local"]:seg["k0_local"] + m],
+                                              sess.tick_s, seg["t0"])
+    t = np.arange(n) * sess.tick_s
+    b = sess.board
+    cpr = b["counts_per_rev"]
+    lib = bm.lib()
+    shaft = states[:, :4] + np.array([s[f"encoder_offset_{j}"] for j in _J4])
+    shaft[:, 1] = s["N_phi"] * states[:, 1] + s["encoder_offset_phi"]
+    counts = np.array([[lib.kaf_encoder_count(float(a), cpr, int(b["index_offset"][j])) for j, a in enumerate(row)]
+                       for row in shaft.tolist()], dtype=float)
+    volt = np.stack([s[f"sensor_offset_{j}"] + s[f"sensor_offset_drift_{j}"] * t
+                     + s[f"sensor_sensitivity_{j}"] * states[:, 8 + i] for i, j in enumerate(_J3)], axis=1)
+    codes = np.array([[lib.kaf_adc_code_err(float(vv) * b["adc_divider"][j], b["adc_bits"], b["adc_vref"],
+                                            b["adc_gain_error"][j], b["adc_offset"][j]) for j, vv in enumerate(row)]
+                      for row in volt.tolist()], dtype=float)
+    return {"t": t, "states": states, "counts": counts, "codes": codes, "starts": [sg["k0"] for sg in segs]}
+
+
+def validate(fit: FitResult, heldout, scenario=None) -> dict:
+    """Prediction error of the fitted plant on a session the fit did not use: encoder angles (the
+    board's counts) with segments restarted as in the fit, and open loop over the whole session."""
+    sess = heldout if isinstance(heldout, SessionData) else load_session(heldout, scenario)
+    vals = fit.values()
+    if fit.subject:
+        vals = {**vals, "subject": 0, "mass": fit.subject.get("mass", _subject_value(sess.plant, "mass")),
+                "height": fit.subject.get("height", _subject_value(sess.plant, "height"))}
+    out = {"recording": sess.path, "segment_s": SEGMENT_S}
+    step = TWO_PI / sess.board["counts_per_rev"]
+    for label, seg_s in (("segments", SEGMENT_S), ("open_loop", None)):
+        pr = replay_session(sess, vals, seg_s)
+        err = (pr["counts"] - sess.counts)[:, [0, 2, 3]] * step        # theta, alpha, psi: joint shafts
+        err_phi = (pr["counts"][:, 1] - sess.counts[:, 1]) * step / sess.plant.get("N_phi", _defaults()["N_phi"])
+        rms = {"theta": float(np.sqrt(np.nanmean(err[:, 0] ** 2))), "phi": float(np.sqrt(np.nanmean(err_phi ** 2))),
+               "alpha": float(np.sqrt(np.nanmean(err[:, 1] ** 2))), "psi": float(np.sqrt(np.nanmean(err[:, 2] ** 2)))}
+        out[label] = {"rms_rad": rms, "rms_steps": {j: rms[j] / (step if j != "phi" else step / sess.plant.get(
+            "N_phi", _defaults()["N_phi"])) for j in rms}}
+        if label == "segments":
+            out["prediction"] = pr
+    out["step_rad"] = step
+    out["step_rad_phi"] = step / sess.plant.get("N_phi", _defaults()["N_phi"])
+    out["session"] = sess
+    return out
+
+
+# ------------------------------------------------------------------ output
+def _toml_value(v) -> str:
+    if isinstance(v, bool):
+        return "true" if v else "false"
+    if isinstance(v, int):
+        return str(v)
+    if isinstance(v, float):
+        if not math.isfinite(v):
+            return '"nan"' if math.isnan(v) else ('"inf"' if v > 0 else '"-inf"')
+        return repr(v)
+    if isinstance(v, str):
+        return json.dumps(v)
+    if isinstance(v, (list, tuple)):
+        return "[" + ", ".join(_toml_value(x) for x in v) + "]"
+    raise TypeError(type(v))
+
+
+def fitted_toml(fit: FitResult) -> str:
+    """fitted.toml: the [plant] (and [subject]) tables a scenario takes, then the fit's report."""
+    lo, hi = fit.ci95()
+    L = ["# kafsim identify: the plant fitted to " + ", ".join(Path(r).name for r in fit.recordings),
+         "# [plant] (and [subject]) are scenario tables: copy them into a scenario (docs/identification.md).",
+         "", "[plant]"]
+    for k, v in fit.plant.items():
+        L.append(f"{k} = {_toml_value(v)}")
+    if fit.subject:
+        L += ["", "[subject]"] + [f"{k} = {_toml_value(v)}" for k, v in fit.subject.items()]
+    L += ["", "[fit]",
+          f"recordings = {_toml_value([str(r) for r in fit.recordings])}",
+          'method = "scipy.optimize.least_squares (trf, bounds of the variable table), multiple shooting: '
+          f'segments of {SEGMENT_S:g} s restarted from the recorded sensors"',
+          f"parameters = {_toml_value(fit.names)}",
+          f"cost = {_toml_value(fit.cost)}", f"evaluations = {fit.nfev}", f"jacobians = {fit.njev}",
+          f"message = {_toml_value(fit.message)}", f"wall_s = {fit.wall_s:.3f}", "",
+          "# each estimate: value, catalogue/start value, 95 % interval (sandwich covariance, Newey-West), status"]
+    for i, n in enumerate(fit.names):
+        L += [f"[fit.estimates.{n}]", f"value = {_toml_value(float(fit.x[i]))}", f"start = {_toml_value(float(fit.x0[i]))}",
+              f"ci95 = {_toml_value([float(lo[i]), float(hi[i])])}", f"stderr = {_toml_value(float(fit.stderr[i]))}",
+              f'status = "{fit.status[i]}"']
+    L += ["", "[fit.correlation]", f"parameters = {_toml_value(fit.names)}",
+          "matrix = [" + ", ".join(_toml_value([round(float(c), 4) if np.isfinite(c) else float("nan") for c in row])
+                                   for row in fit.corr) + "]",
+          f"in_words = {_toml_value(fit.words or ['no two estimates are correlated by 0.9 or more'])}", "",
+          "# residual RMS per sensor, in its quantisation step (1 count / 1 LSB); expected: step/sqrt(12) with ADC noise"]
+    for c, (rms, step, exp) in fit.channel_rms.items():
+        L += [f"[fit.residuals.{c}]", f"rms_steps = {_toml_value(rms)}", f"expected_steps = {_toml_value(round(exp, 4))}"]
+    if fit.validation:
+        v = fit.validation
+        L += ["", "[validation]", f"recording = {_toml_value(str(v['recording']))}",
+              f"encoder_step_rad = {_toml_value(v['step_rad'])}",
+              f"phi_step_rad = {_toml_value(v['step_rad_phi'])}"]
+        for label in ("segments", "open_loop"):
+            L += [f"[validation.{label}]",
+                  *(f"rms_rad_{j} = {_toml_value(x)}" for j, x in v[label]["rms_rad"].items()),
+                  *(f"rms_steps_{j} = {_toml_value(x)}" for j, x in v[label]["rms_steps"].items())]
+    return "\n".join(L) + "\n"
+
+
+def write_fitted(fit: FitResult, path) -> None:
+    from kafsim.orchestrator.output import atomic_write_text
+    atomic_write_text(path, fitted_toml(fit))
+
+
+def write_report(fit: FitResult, out_dir) -> list[Path]:
+    """Plots: recorded against fitted (encoder angles, currents), residuals, the correlation matrix."""
+    from kafsim.orchestrator.output import save_figure
+    d = Path(out_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    files = []
+    sess = fit.sessions[0]
+    vals = fit.values()
+    if fit.subject:
+        vals.update(subject=0, **{k: fit.subject.get(k, _subject_value(sess.plant, k)) for k in ("mass", "height")})
+    pr = replay_session(sess, vals)
+    t = pr["t"]
+    step = TWO_PI / sess.board["counts_per_rev"]
+    deg = 180.0 / math.pi
+    rec_ang = _angles(sess.counts, sess.board, _plant_struct({**sess.plant, **vals})[1])
+    pred_ang = pr["states"][:, :4]
+
+    def draw_fit(fig):
+        axs = fig.subplots(3, 1, sharex=True)
+        for i, (ax, j) in enumerate(zip(axs, _J3)):
+            ax.plot(t, rec_ang[:, i] * deg, lw=1.2, label=f"recorded (encoder), {j}")
+            ax.plot(t, pred_ang[:, i] * deg, lw=0.8, ls="--", label=f"fitted plant, {j}")
+            ax.set_ylabel(f"{j} (deg)")
+            ax.legend(loc="upper right", fontsize=8)
+        axs[-1].set_xlabel("t (s)")
+        fig.suptitle(f"recorded vs fitted ({Path(sess.path).name}; segments of {SEGMENT_S:g} s)")
+    save_figure(d / "fit.png", draw_fit)
+    files.append(d / "fit.png")
+
+    def draw_res(fig):
+        axs = fig.subplots(2, 1, sharex=True)
+        for i, j in enumerate(_J4):
+            axs[0].plot(t, (pr["counts"][:, i] - sess.counts[:, i]), lw=0.6, label=j)
+        axs[0].set_ylabel("encoder: predicted - recorded (counts)")
+        axs[0].legend(fontsize=8)
+        for i, j in enumerate(_J3):
+            axs[1].plot(t, (pr["codes"][:, i] - sess.codes[:, i]), lw=0.4, label=j)
+        axs[1].set_ylabel("ADC: predicted - recorded (LSB)")
+        axs[1].set_xlabel("t (s)")
+        axs[1].legend(fontsize=8)
+        fig.suptitle(f"residuals through the board's quantisation (encoder step {step * deg:.3f} deg)")
+    save_figure(d / "residuals.png", draw_res)
+    files.append(d / "residuals.png")
+
+    def draw_corr(fig):
+        ax = fig.subplots()
+        im = ax.imshow(np.nan_to_num(fit.corr), vmin=-1, vmax=1, cmap="RdBu_r")
+        ax.set_xticks(range(len(fit.names)), fit.names, rotation=45, ha="right")
+        ax.set_yticks(range(len(fit.names)), fit.names)
+        for a in range(len(fit.names)):
+            for b in range(len(fit.names)):
+                ax.text(b, a, f"{fit.corr[a, b]:.2f}", ha="center", va="center", fontsize=8)
+        fig.colorbar(im)
+        ax.set_title("correlation of the estimates")
+    save_figure(d / "correlation.png", draw_corr, size=(7, 6))
+    files.append(d / "correlation.png")
+    return files
