@@ -58,13 +58,15 @@ __all__ = ["SEGMENT_S", "BURN_IN", "RATE_WINDOW", "CHANNELS", "parameter_table",
 #: parameter error; shorter segments carry less information on friction and stiffness per start)
 SEGMENT_S = 1.0
 #: ticks at the start of each segment that are not compared (the start state's error decays)
-BURN_IN = 20
+BURN_IN = 100
 #: ticks either side of a segment's start for its rates (local quadratic fit of the encoder angles)
 RATE_WINDOW = 100
 #: ticks either side of a segment's start whose ADC codes are averaged for its currents
 CURRENT_WINDOW = 2
 #: the sensor channels compared, in residual order
 CHANNELS = ("encoder_theta", "encoder_phi", "encoder_alpha", "encoder_psi", "adc_theta", "adc_phi", "adc_alpha")
+ENCODER_RESIDUAL = "mean"
+REMOVE_SEGMENT_OFFSET = True
 #: relative finite-difference step of the Jacobian (the replay is smooth: tanh friction, no floor)
 FD_REL = 1e-5
 #: plant variables that are not physical parameters of the fit (numerics, the start pose, switches)
@@ -138,14 +140,31 @@ class SessionData:
         return len(self.duty)
 
     def segments(self, segment_s: float = SEGMENT_S) -> list[tuple[int, int]]:
-        """(first row, rows) of each segment; the last one takes the rest if it is short."""
+        """(first row, rows) of each segment, about ``segment_s`` long. Each start is moved (by up to a
+        quarter of a segment) to the tick where the encoder counts are smoothest (the least residual of the
+        local quadratic fit that gives the start's rates): a start at a kink of the motion (a ramp
+        beginning) would give a biased rate, and that bias correlates with friction."""
         m = max(int(round(segment_s / self.tick_s)), BURN_IN + 10)
-        starts = list(range(0, self.n - 1, m))
-        segs = [(s, min(m, self.n - 1 - s)) for s in starts]
-        if len(segs) > 1 and segs[-1][1] < m // 2:
-            last = segs.pop()
-            segs[-1] = (segs[-1][0], segs[-1][1] + last[1])
-        return segs
+        if m >= self.n - 1:
+            return [(0, self.n - 1)]
+        starts = [0]
+        W = RATE_WINDOW
+        tt = np.arange(-W, W + 1, dtype=float)
+        V = np.vander(tt, 3)
+        P = V @ np.linalg.pinv(V)                         # projection onto quadratics
+        c = self.counts[:, :3]
+        for s0 in range(m, self.n - 1 - m // 2, m):
+            best, best_k = None, s0
+            for k in range(max(W, s0 - m // 4), min(self.n - 1 - W, s0 + m // 4) + 1, max(1, m // 100)):
+                win = c[k - W:k + W + 1]
+                r = win - P @ win
+                e = float((r * r).sum())
+                if best is None or e < best:
+                    best, best_k = e, k
+            if best_k - starts[-1] > BURN_IN + 10:
+                starts.append(best_k)
+        ends = starts[1:] + [self.n - 1]
+        return [(a, b - a) for a, b in zip(starts, ends)]
 
 
 def _meta_json(meta: dict, key: str, path):
@@ -297,18 +316,28 @@ def _currents(codes, b, s, t) -> np.ndarray:
     return (v - off) / np.array([s[f"sensor_sensitivity_{j}"] for j in _J3])
 
 
-def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float) -> np.ndarray:
+_V_CACHE: dict = {}
+
+
+def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float, cache_key=None) -> np.ndarray:
     """States after each of ``len(duty)`` ticks from x0 (the plant core's step, what the FMU runs)."""
     from kafsim.fmus.plant import model as pm
     lib = pm.lib()
     nsub = lib.kaf_plant_substeps(tick_s, lib.kaf_plant_default_max_substep(), 1)
     pp = ctypes.byref(p)
-    # the L298 voltages, through the plant core's driver model, once per distinct (duty, supply)
-    volts = np.empty_like(duty)
-    for j in range(3):
-        u, inv = np.unique(np.stack([duty[:, j], supply]), axis=1, return_inverse=True)
-        vals = np.array([lib.kaf_driver_voltage(pp, float(d), float(vs)) for d, vs in u.T])
-        volts[:, j] = vals[np.asarray(inv).reshape(-1)]
+    # the L298 voltages, through the plant core's driver model (kept per segment and driver drop)
+    vkey = (cache_key, p.driver_drop) if cache_key is not None else None
+    volts = _V_CACHE.get(vkey) if vkey is not None else None
+    if volts is None:
+        volts = np.empty_like(duty)
+        for j in range(3):
+            u, inv = np.unique(np.stack([duty[:, j], supply]), axis=1, return_inverse=True)
+            vals = np.array([lib.kaf_driver_voltage(pp, float(d), float(vs)) for d, vs in u.T])
+            volts[:, j] = vals[np.asarray(inv).reshape(-1)]
+        if vkey is not None:
+            if len(_V_CACHE) > 4096:
+                _V_CACHE.clear()
+            _V_CACHE[vkey] = volts
     x = np.array(x0, dtype=float)
     D = ctypes.POINTER(ctypes.c_double)
     xp = x.ctypes.data_as(D)
@@ -370,13 +399,23 @@ def _segment_task(task) -> list:
 def _segment_residuals(seg, p, s, sigma, raw: bool = False):
     x0 = _start_state(seg, p, s)
     k0, m = seg["k0_local"], seg["m"]
-    states = _simulate(p, s, x0, seg["duty"][k0:k0 + m], seg["supply"][k0:k0 + m], seg["tick_s"], seg["t0"])
+    states = _simulate(p, s, x0, seg["duty"][k0:k0 + m], seg["supply"][k0:k0 + m], seg["tick_s"], seg["t0"],
+                       seg.get("key"))
     t = seg["t0"] + np.arange(1, m + 1) * seg["tick_s"]
     enc, adc = _sensor_model(states, s, seg["board"], t)
     rec_c = seg["counts"][k0 + 1:k0 + 1 + m]
     rec_a = seg["codes"][k0 + 1:k0 + 1 + m]
-    r = np.concatenate([enc - 0.5 - rec_c, adc - 0.5 - rec_a], axis=1)[BURN_IN:]
+    if ENCODER_RESIDUAL == "interval":
+        r_enc = enc - np.clip(enc, rec_c, rec_c + 1.0)
+    else:
+        r_enc = enc - 0.5 - rec_c
+    r = np.concatenate([r_enc, adc - 0.5 - rec_a], axis=1)[BURN_IN:]
     r = np.where(seg["mask"][BURN_IN:], r, 0.0)
+    if REMOVE_SEGMENT_OFFSET:
+        # the start angle's error (up to half a count) and most of the start rate's (it decays within
+        # ~30 ms into an angle offset) shift a segment's whole encoder trace: remove each segment's mean
+        # encoder residual, i.e. fit each segment's start angle in closed form (variable projection)
+        r[:, :4] -= r[:, :4].mean(axis=0)
     if raw:
         return r, states, t
     return (r / sigma).reshape(-1)
@@ -395,7 +434,8 @@ def _segment_payloads(sess: SessionData, segments_s: float = SEGMENT_S) -> list[
         mask[:, 4:] = (rec_a > 0) & (rec_a < full)      # a saturated ADC code says only "at or beyond"
         out.append({"k0_local": k0 - lo, "m": m, "t0": k0 * sess.tick_s, "tick_s": sess.tick_s,
                     "duty": sess.duty[lo:hi], "supply": sess.supply[lo:hi], "counts": sess.counts[lo:hi],
-                    "codes": codes, "board": sess.board, "mask": mask, "k0": k0})
+                    "codes": codes, "board": sess.board, "mask": mask, "k0": k0,
+                    "key": (sess.path, k0, m, segments_s)})
     return out
 
 
@@ -620,7 +660,7 @@ def identify(recordings, params, *, scenario=None, jobs=None, scheduler=None, ma
                              "the replay diverged at the catalogue values")
         n_res = len(r_init)
         res = least_squares(fun, x0, jac=jac, bounds=(lower, upper), x_scale=scale, method="trf",
-                            max_nfev=max_nfev, xtol=1e-6, ftol=1e-8, gtol=1e-8)
+                            max_nfev=max_nfev, xtol=1e-6, ftol=1e-6, gtol=1e-8)
         if res.status <= 0:
             reached = ", ".join(f"{n} = {v:.6g}" for n, v in zip(names, res.x))
             raise NotConvergedError(

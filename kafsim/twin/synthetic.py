@@ -12,7 +12,7 @@ __all__ = ["scenario_text", "make_recording"]
 
 def scenario_text(base: str = "paper-sim", plant: dict | None = None, subject: int = 2,
                   duration_s: float | None = None, adc_noise_sd: float = 0.0, seed: int = 0,
-                  n_cycles: int | None = None) -> str:
+                  n_cycles: int | None = None, quantised: bool = True) -> str:
     """A scenario: preset ``base`` with [plant] ``plant``, the subject, quantisation on with ADC noise
     ``adc_noise_sd`` (V, seeded); without its [sweep] and [[expect]]."""
     from kafsim.orchestrator.scenario import load_scenario
@@ -22,7 +22,7 @@ def scenario_text(base: str = "paper-sim", plant: dict | None = None, subject: i
     data.setdefault("subject", {})["preset"] = subject
     data.setdefault("plant", {}).update(plant or {})
     q = data.setdefault("quantisation", {})
-    q.update(enabled=True, adc_noise_sd=float(adc_noise_sd), seed=int(seed))
+    q.update(enabled=bool(quantised), adc_noise_sd=float(adc_noise_sd), seed=int(seed))
     if duration_s is not None:
         data.setdefault("scenario", {})["duration_s"] = float(duration_s)
     if n_cycles is not None:
