@@ -28,6 +28,8 @@ COMMAND_MODULES = [
     "kafsim.orchestrator.commands.export_controller",
     "kafsim.orchestrator.commands.test",
     "kafsim.orchestrator.commands.sweep",
+    "kafsim.orchestrator.commands.identify",
+    "kafsim.orchestrator.commands.tune",
 ]
 
 

@@ -134,6 +134,7 @@ class SessionData:
     plant: dict                 #: the recording's plant parameters (KafPlant names; subject, mass, height)
     board: dict                 #: counts_per_rev, index_offset, adc_bits, adc_vref, adc_divider, gain, offset, noise
     scenario: str = ""
+    tick_ns: int = 1_000_000
 
     @property
     def n(self) -> int:
@@ -226,7 +227,7 @@ def load_session(path, scenario=None) -> SessionData:
              "adc_divider": [float(x) for x in bp.adc_divider], "adc_gain_error": [float(x) for x in bp.adc_gain_error],
              "adc_offset": [float(x) for x in bp.adc_offset], "adc_noise_sd": [float(x) for x in bp.adc_noise_sd]}
     return SessionData(str(path), tick_ns * 1e-9, duty[:n].copy(), supply, counts[:n].copy(), codes[:n].copy(),
-                       dict(plant), board, name)
+                       dict(plant), board, name, tick_ns)
 
 
 def _supply_default() -> float:
@@ -319,8 +320,15 @@ def _currents(codes, b, s, t) -> np.ndarray:
 _V_CACHE: dict = {}
 
 
-def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float, cache_key=None) -> np.ndarray:
-    """States after each of ``len(duty)`` ticks from x0 (the plant core's step, what the FMU runs)."""
+def _step_times(k_first: int, m: int, tick_ns: int) -> np.ndarray:
+    """The master's time of steps k_first .. k_first + m - 1 (t_k = k dt in integer ns, then s)."""
+    return (np.arange(k_first, k_first + m, dtype=np.int64) * tick_ns).astype(float) * 1e-9
+
+
+def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float, cache_key=None,
+              k_first: int | None = None, tick_ns: int | None = None) -> np.ndarray:
+    """States after each of ``len(duty)`` ticks from x0 (the plant core's step, what the FMU runs);
+    ``k_first``/``tick_ns``: the first step's index and the tick, for the master's exact step times."""
     from kafsim.fmus.plant import model as pm
     lib = pm.lib()
     nsub = lib.kaf_plant_substeps(tick_s, lib.kaf_plant_default_max_substep(), 1)
@@ -348,10 +356,14 @@ def _simulate(p, s: dict, x0, duty, supply, tick_s: float, t0: float, cache_key=
     warm = [s[f"R_warmup_{j}"] for j in _J3]
     R0 = [s[f"R_{j}"] for j in _J3]
     warming = any(w != 0.0 for w in warm)
+    if warming:
+        ts = (_step_times(k_first, len(duty), tick_ns) if k_first is not None
+              else t0 + np.arange(len(duty)) * tick_s)
+        tmid = (ts + 0.5 * tick_s).tolist()
     vl = volts.tolist()
     for k in range(len(duty)):
         if warming:   # kaf_plant_fmu.c warm_up(): R_j (1 + R_warmup_j t), held at the step's middle
-            tm = t0 + (k + 0.5) * tick_s
+            tm = tmid[k]
             for j in range(3):
                 p.motor[j].R = R0[j] * (1.0 + warm[j] * tm)
         vbuf[0], vbuf[1], vbuf[2] = vl[k]
@@ -400,8 +412,8 @@ def _segment_residuals(seg, p, s, sigma, raw: bool = False):
     x0 = _start_state(seg, p, s)
     k0, m = seg["k0_local"], seg["m"]
     states = _simulate(p, s, x0, seg["duty"][k0:k0 + m], seg["supply"][k0:k0 + m], seg["tick_s"], seg["t0"],
-                       seg.get("key"))
-    t = seg["t0"] + np.arange(1, m + 1) * seg["tick_s"]
+                       seg.get("key"), seg["k0"], seg["tick_ns"])
+    t = _step_times(seg["k0"], m, seg["tick_ns"]) + seg["tick_s"]     # outputs at the step's end
     enc, adc = _sensor_model(states, s, seg["board"], t)
     rec_c = seg["counts"][k0 + 1:k0 + 1 + m]
     rec_a = seg["codes"][k0 + 1:k0 + 1 + m]
@@ -433,6 +445,7 @@ def _segment_payloads(sess: SessionData, segments_s: float = SEGMENT_S) -> list[
         mask = np.ones((m, 7), dtype=bool)
         mask[:, 4:] = (rec_a > 0) & (rec_a < full)      # a saturated ADC code says only "at or beyond"
         out.append({"k0_local": k0 - lo, "m": m, "t0": k0 * sess.tick_s, "tick_s": sess.tick_s,
+                    "tick_ns": sess.tick_ns,
                     "duty": sess.duty[lo:hi], "supply": sess.supply[lo:hi], "counts": sess.counts[lo:hi],
                     "codes": codes, "board": sess.board, "mask": mask, "k0": k0,
                     "key": (sess.path, k0, m, segments_s)})
@@ -701,9 +714,12 @@ def identify(recordings, params, *, scenario=None, jobs=None, scheduler=None, ma
     corr = np.full((p, p), np.nan)
     corr[np.ix_(ok, ok)] = cov[np.ix_(ok, ok)] / np.outer(sd[ok], sd[ok])
     # identifiability: an eigen-direction of A that the data do not see, and the relative intervals
-    evals, evecs = np.linalg.eigh(A / np.outer(1 / scale, 1 / scale) if False else (A * np.outer(scale, scale)))
+    evals, evecs = np.linalg.eigh(A * np.outer(scale, scale))
     blind = evals < 1e-10 * max(evals.max(), 1e-300)
     status = []
+    for i in range(p):
+        if any(blind[k] and abs(evecs[i, k]) > 0.3 for k in range(p)):
+            sd[i] = np.inf                 # a direction the residuals do not change along: no interval
     for i, n in enumerate(names):
         hw = 1.96 * sd[i]
         rel = hw / max(abs(x[i]), scale[i] if x[i] == 0 else 0, 1e-300)
@@ -772,8 +788,8 @@ def replay_session(sess: SessionData, values: dict, segment_s: float | None = SE
         states[k0] = x0
         states[k0 + 1:k0 + 1 + m] = _simulate(p, s, x0, seg["duty"][seg["k0_local"]:seg["k0_local"] + m],
                                               seg["supply"][seg["k0_local"]:seg["k0_local"] + m],
-                                              sess.tick_s, seg["t0"])
-    t = np.arange(n) * sess.tick_s
+                                              sess.tick_s, seg["t0"], None, k0, sess.tick_ns)
+    t = _step_times(0, n, sess.tick_ns)
     b = sess.board
     cpr = b["counts_per_rev"]
     lib = bm.lib()

@@ -57,7 +57,7 @@ def make_recording(path, text: str, fmu_dir=None) -> Path:
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            res = run_session(sc, recorder=rec, fmu_dir=fmu_dir)
+            res = run_session(sc, recorder=rec, fmu_dir=fmu_dir, controller=sc.controller_kind)
     finally:
         rec.close()
     if res.error is not None:

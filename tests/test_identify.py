@@ -1,0 +1,138 @@
+"""kafsim identify (issue 25, docs/identification.md): the replay, a reduced fit, the CLI and its errors.
+
+Recordings are made by kafsim itself with known, changed plant parameters, quantisation on and ADC
+noise (kafsim.twin.synthetic). The full claims (6 parameters on 66 s sessions) are the pinned blocks of
+docs/identification.md; this file runs an 8 s session and 2-3 parameters.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+import tomllib
+
+import numpy as np
+import pytest
+
+from tests.cli_helpers import REPO, assert_clean_input_error, kafsim
+
+pytestmark = [pytest.mark.slow, pytest.mark.integration]
+
+#: the recordings' plant: catalogue values moved by 30 % and 50 %, the theta winding warming up
+TRUE = {"R_theta": 0.7238259312864569 * 1.3, "tau_c_theta": 0.3 * 1.5, "R_warmup_theta": 0.002}
+
+
+@pytest.fixture(scope="module")
+def recordings(tmp_path_factory):
+    from kafsim.twin.synthetic import make_recording, scenario_text
+    d = tmp_path_factory.mktemp("identify")
+    fit = make_recording(d / "fit_s2.mcap", scenario_text(plant=TRUE, subject=2, duration_s=8.0,
+                                                          adc_noise_sd=0.005, seed=3))
+    held = make_recording(d / "held_s3.mcap", scenario_text(plant=TRUE, subject=3, duration_s=8.0,
+                                                            adc_noise_sd=0.005, seed=4))
+    return fit, held
+
+
+def test_replay_reproduces_the_recorded_session(recordings):
+    """From the recorded true state, the twin's replay (plant core step, driver model, R warm-up) gives the
+    recorded joint states (to 1e-9; bit for bit without the warm-up), and its sensor model through the board's quantisation the recorded
+    encoder counts exactly (ADC codes within the noise)."""
+    from kafsim.orchestrator.recording.reader import read_recording
+    from kafsim.twin import identify as idf
+    rec = read_recording(recordings[0])
+    js = rec.joint_states("/joint_states/measured")
+    _, cur, _ = rec.float_arrays("/motors/current")
+    s = idf.load_session(recordings[0])
+    assert s.plant["R_warmup_theta"] == TRUE["R_warmup_theta"]
+    p, sv = idf._plant_struct(dict(s.plant))
+    x = np.concatenate([js.position, js.velocity, cur], axis=1)
+    k0, m = 1500, 3000
+    states = idf._simulate(p, sv, x[k0], s.duty[k0:k0 + m], s.supply[k0:k0 + m], s.tick_s, k0 * s.tick_s,
+                           None, k0, s.tick_ns)
+    # equal but for the last bits of R(t) (the FMU's C compiler may fuse R (1 + w t) into one multiply-add)
+    assert np.abs(states - x[k0 + 1:k0 + 1 + m]).max() < 1e-9
+    enc, adc = idf._sensor_model(states, sv, s.board, idf._step_times(k0, m, s.tick_ns) + s.tick_s)
+    assert np.array_equal(np.floor(enc), s.counts[k0 + 1:k0 + 1 + m])
+    sd = idf.sensor_sigma(s)[4:]
+    assert np.all(np.abs(np.floor(adc) - s.codes[k0 + 1:k0 + 1 + m]).max(axis=0) < 6 * sd)
+
+
+def test_reduced_fit_recovers_the_changed_parameters(recordings):
+    """R_theta (+30 %) and tau_c_theta (+50 %) from the catalogue start: within 2 %, and within 4 standard
+    errors (the intervals' measured calibration on 8 s sessions); an estimate the residuals cannot see (the psi encoder's offset, removed with each
+    segment's offset) is reported as not identifiable, with no interval."""
+    from kafsim.twin import identify as idf
+    fit = idf.identify([recordings[0]], ["R_theta", "tau_c_theta", "encoder_offset_psi"], jobs=1)
+    lo, hi = fit.ci95()
+    for i, n in enumerate(fit.names[:2]):
+        assert abs(fit.x[i] / TRUE[n] - 1) < 0.02, (n, fit.x[i], TRUE[n])
+        # on 8 s sessions the intervals are somewhat narrow: over 5 seeds x 3 subjects the error was at most
+        # 3.3 standard errors (docs/identification.md, "How well the intervals hold"); 66 s: inside the 95 %
+        assert abs(fit.x[i] - TRUE[n]) < 4 * fit.stderr[i], (n, fit.x[i], TRUE[n], fit.stderr[i])
+        assert hi[i] - lo[i] < 0.02 * TRUE[n]
+        assert fit.status[i] == "identified"
+    assert fit.status[2] == "not identifiable"
+    assert not np.isfinite(fit.stderr[2])
+    assert any("encoder_offset_psi is not identifiable" in w for w in fit.words)
+    for c in idf.CHANNELS:     # residuals at the floor the quantisation and the noise set
+        rms, _, expected = fit.channel_rms[c]
+        assert rms < 1.6 * expected, (c, rms, expected)
+
+
+def test_cli_fit_with_validation_and_report(recordings, tmp_path):
+    """kafsim identify from the wheel's entry point, on 2 workers: fitted.toml is a scenario [plant] table
+    plus the report, the held-out subject's encoder angles are predicted within 2 quantisation steps, and
+    the plots are written."""
+    out = tmp_path / "fitted.toml"
+    proc = kafsim("identify", recordings[0], "--params", "R_theta,tau_c_theta", "--validate", recordings[1],
+                  "--out", out, "--report", tmp_path / "report", "--jobs", "2", timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    assert "evaluation" in proc.stderr
+    data = tomllib.loads(out.read_text())
+    for n in ("R_theta", "tau_c_theta"):
+        assert abs(data["plant"][n] / TRUE[n] - 1) < 0.02
+        assert data["fit"]["estimates"][n]["status"] == "identified"
+    assert data["plant"]["R_warmup_theta"] == TRUE["R_warmup_theta"]   # the recording's other keys
+    from kafsim.orchestrator.scenario import parse_scenario
+    parse_scenario("[plant]\n" + "\n".join(f"{k} = {v!r}" for k, v in data["plant"].items()), "fitted")
+    v = data["validation"]["segments"]
+    for j in ("theta", "phi", "alpha"):
+        assert v[f"rms_steps_{j}"] <= 2.0, (j, v)
+    for f in ("fit.png", "residuals.png", "correlation.png"):
+        assert (tmp_path / "report" / f).stat().st_size > 10_000
+
+
+def test_errors_are_clear(recordings, tmp_path):
+    out = tmp_path / "x.toml"
+    proc = kafsim("identify", recordings[0], "--params", "R_theta,R_thetaa", "--out", out)
+    assert_clean_input_error(proc, "R_thetaa", "unknown parameter", "tau_c_alpha", "mass")
+    # a recording without the sensor channels: a baseline holds only what it compares
+    base = REPO / "scenarios" / "baselines" / "board-emulator.mcap"
+    proc = kafsim("identify", base, "--params", "R_theta", "--out", out)
+    assert_clean_input_error(proc, "/sensors/adc_codes", "missing")
+    # a truncated recording: says how to recover it
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(recordings[0].read_bytes()[: os.path.getsize(recordings[0]) // 2])
+    proc = kafsim("identify", cut, "--params", "R_theta", "--out", out)
+    assert_clean_input_error(proc, "truncated", "kafsim recover")
+    assert not out.exists()
+
+
+def test_non_convergence_says_what_was_reached(recordings):
+    from kafsim.twin import identify as idf
+    with pytest.raises(idf.NotConvergedError) as e:
+        idf.identify([recordings[0]], ["R_theta", "tau_c_theta"], jobs=1, max_nfev=2)
+    assert "did not converge" in str(e.value) and "reached: R_theta = " in str(e.value)
+
+
+@pytest.mark.hardware
+@pytest.mark.skipif(not os.environ.get("KAFSIM_HIL_PORT"), reason="needs a real board: set KAFSIM_HIL_PORT")
+def test_real_board_recording_runs_through_the_same_path(tmp_path):
+    """A session with the controller on a real board (serial), recorded, then identified like any other."""
+    from kafsim.twin.synthetic import make_recording, scenario_text
+    from kafsim.twin import identify as idf
+    text = scenario_text(plant=TRUE, duration_s=8.0).replace(
+        "[scenario]\n", f'[scenario]\ncontroller = "serial:{os.environ["KAFSIM_HIL_PORT"]}"\n', 1)
+    rec = make_recording(tmp_path / "hil.mcap", text)
+    fit = idf.identify([rec], ["R_theta"], jobs=1)
+    assert math.isfinite(fit.x[0]) and abs(fit.x[0] / TRUE["R_theta"] - 1) < 0.05
