@@ -91,7 +91,9 @@ def test_cli_fit_with_validation_and_report(recordings, tmp_path):
     data = tomllib.loads(out.read_text())
     for n in ("R_theta", "tau_c_theta"):
         assert abs(data["plant"][n] / TRUE[n] - 1) < 0.02
-        assert data["fit"]["estimates"][n]["status"] == "identified"
+        est = data["fit"]["estimates"][n]
+        assert est["status"] == "identified" and data["plant"][n] == est["value"]
+        assert est["ci95"][0] < est["value"] < est["ci95"][1]
     assert data["plant"]["R_warmup_theta"] == TRUE["R_warmup_theta"]   # the recording's other keys
     from kafsim.orchestrator.scenario import parse_scenario
     parse_scenario("[plant]\n" + "\n".join(f"{k} = {v!r}" for k, v in data["plant"].items()), "fitted")
