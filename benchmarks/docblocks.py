@@ -88,6 +88,8 @@ _RESULTS = "python benchmarks/results_table.py --write-docs"
 #: the safety Monte Carlo's figures: everything a session depends on, and the driver
 _SAFETY_INPUTS = _SESSION + ("benchmarks/safety_mc.py",)
 _COSIM = "python benchmarks/bench_cosim.py --write-docs"
+_IDENTIFY = "python benchmarks/bench_identify.py --write-docs"
+_TWIN_INPUTS = _SESSION + ("kafsim/twin/*.py",)
 BLOCKS: tuple[Block, ...] = (
     Block("axis-seeds", "docs/kinematics.md", "python benchmarks/axis_seeds.py --write-docs", "pinned",
           _DESIGN + ("benchmarks/axis_seeds.py",)),
@@ -136,6 +138,10 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned",
           _SAFETY_INPUTS + ("scenarios/safety-faults.toml",)),
+    # issue 25: docs/identification.md (kafsim identify, kafsim tune); seeded, minutes each
+    Block("identify-recovery", "docs/identification.md", _IDENTIFY, "pinned", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
+    Block("identify-words", "docs/identification.md", _IDENTIFY, "pinned", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
+    Block("identify-speed", "docs/identification.md", _IDENTIFY, "measured", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
 )
 
 

@@ -735,9 +735,13 @@ def identify(recordings, params, *, scenario=None, jobs=None, scheduler=None, ma
         for b in range(a + 1, p):
             rab = corr[a, b]
             if np.isfinite(rab) and abs(rab) >= 0.9:
+                how = ("a larger one is made up for by a smaller other: the data fix something like their product"
+                       if rab < 0 else "they rise and fall together: the data fix something like their ratio")
                 words.append(f"{names[a]} and {names[b]} cannot be told apart well from these recordings "
-                             f"(correlation {rab:+.2f}): the data fix a combination of the two "
-                             f"({'their ratio' if rab > 0 else 'their sum-like trade-off'}), each alone less so")
+                             f"(correlation {rab:+.3f}): {how}, each alone less well")
+                for i, j in ((a, b), (b, a)):
+                    if abs(rab) >= 0.99 and status[i] == "identified":
+                        status[i] = f"only in combination with {names[j]}"
     for i, n in enumerate(names):
         if status[i] == "not identifiable":
             words.append(f"{n} is not identifiable from these recordings (95 % interval +-{1.96 * sd[i]:.3g}, "
