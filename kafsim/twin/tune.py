@@ -61,6 +61,16 @@ def parse_vary(specs, sc) -> list[tuple[str, float, float]]:
     return out
 
 
+def check_budget(budget, d: int) -> tuple[int, int]:
+    """(scipy popsize, candidates per generation) for ``d`` parameters; InputError if ``budget`` is too small."""
+    popsize = max(2, math.ceil(8 / d))               # >= 8 candidates per generation
+    pop = popsize * d
+    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 2 * pop + 1:
+        raise InputError("--budget", budget, f"at least {2 * pop + 1} candidates (the scenario's own values and "
+                         f"two generations of {pop} for {d} parameter{'s' if d > 1 else ''})")
+    return popsize, pop
+
+
 def _check_metric(metric: str, sc) -> None:
     from kafsim.orchestrator.assessments import numeric_summary_paths
     paths = numeric_summary_paths(len(sc.faults))
@@ -195,11 +205,7 @@ def tune(sc, vary, metric: str, aggregate: str = "worst", budget: int = 60, seed
     if aggregate not in ("worst", "mean"):
         raise InputError("aggregate", aggregate, "worst or mean")
     d = len(vary)
-    popsize = max(2, math.ceil(8 / d))               # >= 8 candidates per generation
-    pop = popsize * d
-    if isinstance(budget, bool) or not isinstance(budget, int) or budget < 2 * pop + 1:
-        raise InputError("--budget", budget, f"at least {2 * pop + 1} candidates (the scenario's own values and "
-                         f"two generations of {pop} for {d} parameter{'s' if d > 1 else ''})")
+    popsize, pop = check_budget(budget, d)
     maxiter = (budget - 1) // pop - 1
     lo = np.array([v[1] for v in vary])
     hi = np.array([v[2] for v in vary])

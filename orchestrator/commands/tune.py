@@ -59,6 +59,7 @@ def run(args) -> int:
     sc = load_scenario(args.scenario)
     vary = tn.parse_vary(args.vary, sc)
     tn._check_metric(args.minimize, sc)
+    tn.check_budget(args.budget, len(vary))
     n_cases = len(sc.sweep) if sc.sweep is not None else 1
     if not args.quiet:
         print(f"kafsim tune {sc.name}: {args.aggregate} {args.minimize} over {n_cases} case(s), "
