@@ -142,6 +142,8 @@ BLOCKS: tuple[Block, ...] = (
     Block("identify-recovery", "docs/identification.md", _IDENTIFY, "pinned", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
     Block("identify-words", "docs/identification.md", _IDENTIFY, "pinned", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
     Block("identify-speed", "docs/identification.md", _IDENTIFY, "measured", _TWIN_INPUTS + ("benchmarks/bench_identify.py",)),
+    Block("tune-paper-sim", "docs/identification.md", "python benchmarks/tune_paper_sim.py --write-docs", "pinned",
+          _TWIN_INPUTS + ("benchmarks/tune_paper_sim.py",)),
 )
 
 
