@@ -449,6 +449,23 @@ def test_saturation_and_conditional_integration_anti_windup():
     assert out["voltage"][0] == pytest.approx(ki * e * 1e-3, rel=1e-9)
 
 
+# issue 21, row "PI anti-windup (kaf_ctrl.c)": the conditional-integration test must look at the
+# error's sign; ignoring it freezes the integrator whenever the output is saturated, and a pure
+# integral loop (kp = 0) then never leaves saturation (7.6 deg -> 1022 deg at ki_theta = 3000).
+@pytest.mark.parametrize("motor, ki", [("theta", 1000.0), ("theta", 3000.0), ("theta", 10000.0),
+                                       ("phi", 10000.0), ("alpha", 3000.0)])
+def test_a_pure_integral_loop_leaves_saturation_and_stays_bounded(motor, ki):
+    """kp = 0, large ki, closed loop on the toy plant through a CPM session: the output saturates
+    both ways and comes out again each time (the integrator keeps integrating an error that points
+    out of saturation), so the tracking error stays within 15 deg over the gain sweep."""
+    j = cp.MOTORS.index(motor)
+    outs, _ = closed_loop({**NO_CHECKS, "n_cycles": 1, f"kp_{motor}": 0.0, f"ki_{motor}": ki}, 20.0)
+    err = np.abs(arr(outs, "ref")[:, j] - arr(outs, "angle")[:, j]).max()
+    assert err < D(15), f"{motor} tracking error {math.degrees(err):.1f} deg with kp = 0, ki = {ki}"
+    v = arr(outs, "voltage")[:, j]
+    assert (v == 12.0).any() and (v == -12.0).any()     # both saturations were exercised
+
+
 def test_pwm_rounds_half_away_from_zero():
     e = TWO_PI / 800  # one theta count
     kp = 3.0 / e
@@ -702,6 +719,35 @@ def test_model_coefficients_are_the_corners_of_the_box():
                       for v in (p["supply_voltage_min"] - p["driver_drop_max"],
                                 p["supply_voltage_max"] - p["driver_drop_min"]))
         assert c["bd"] == pytest.approx(worst_d, rel=1e-12)
+
+
+# issue 21, row "motor-model bound (kaf_ctrl.c)": the current-change (di) term's bound bdi must be
+# the worst case over every corner of the box, the inductance corner included (docs/controller.md
+# "Bounded model error"); pairing L with R's corner made it 37 % too small on all three motors.
+@pytest.mark.parametrize("box", [{}, {"model_l_min": 0.9, "model_l_max": 1.6},
+                                 {"model_l_min": 0.5, "model_l_max": 1.05, "model_r_max": 1.5}])
+def test_the_current_change_bound_is_the_worst_corner_of_r_l_kt_and_gain(box):
+    """bdi = max over R, L, Kt and current-gain corners of |cdi - R h(R, L)/(gain Kt N)|, with
+    R h(R, L) = R/(exp(tick_s R/L) - 1), for each motor and over several tolerance boxes."""
+    core = ControllerCore(box)
+    p = core.params
+    dt = p["tick_s"]
+
+    def rh(r, l):
+        return r / math.expm1(dt * r / l)
+
+    for m in cp.MOTORS:
+        ken, r, l, g = (p[f"kt_{m}"] * p[f"trans_ratio_{m}"], p[f"r_{m}"], p[f"l_{m}"],
+                        p[f"current_gain_error_{m}"])
+        c = core.model_coefficients(m)
+        assert c["cdi"] == pytest.approx(rh(r, l) / ken, rel=1e-12)
+        corners = [(fr, fl, fk, s) for fr in (p["model_r_min"], p["model_r_max"])
+                   for fl in (p["model_l_min"], p["model_l_max"])
+                   for fk in (p["model_kt_min"], p["model_kt_max"]) for s in (-1, 1)]
+        worst = max(abs(c["cdi"] - rh(r * fr, l * fl) / ((1 + s * g) * ken * fk))
+                    for fr, fl, fk, s in corners)
+        assert c["bdi"] == pytest.approx(worst, rel=1e-12), \
+            f"{m}: bdi {c['bdi']:.6g} is not the worst corner {worst:.6g} of the box"
 
 
 # ---------------------------------------------------------------------------------------------
