@@ -684,6 +684,47 @@ def test_frozen_encoder_trips_the_motor_model_check(joint, sign):
         not outs[k2]["status"] & STATUS["TRIP_ENCODER_STUCK"]
 
 
+class OffsetSensorPlant(MotorPlant):
+    """The toy plant read through current sensors whose zero is ``shift`` ADC codes off."""
+
+    shift = 0
+
+    def sensors(self):
+        counts, adc = super().sensors()
+        return counts, [c + self.shift for c in adc]
+
+
+def _frozen_run(joint, shift):
+    core = ControllerCore({**TOY, "n_cycles": 1})
+    plant = OffsetSensorPlant(core.params)
+    plant.shift = shift
+    outs = []
+    for k in range(round((T_FREEZE + 1.0) / 1e-3)):
+        if k * 1e-3 >= T_FREEZE and joint not in plant.frozen:
+            plant.frozen[joint] = plant.sensors()[0][joint]
+        outs.append(core.step(*plant.sensors()))
+        plant.advance(outs[-1]["pwm"], 1e-3)
+    return outs
+
+
+# issue 21, row "start-up calibration (kaf_ctrl.c)": after the calibration the motor model must use
+# the calibrated sensor zero (its warm-up term scales with the current measured from that zero);
+# keeping the nominal zero changed the trip residual with an 80 mV offset (3.147e-5 -> 2.961e-5).
+@pytest.mark.parametrize("shift", [66, -66])     # 66 codes = 79.8 mV at the sensor (2:3, 3.3 V)
+@pytest.mark.parametrize("joint", [0, 1, 2])
+def test_a_sensor_offset_removed_by_the_calibration_leaves_the_motor_model_unchanged(joint, shift):
+    """Every check on, a frozen encoder during a ramp, current sensors offset by +-80 mV (inside
+    cal_offset_tol, so the calibration accepts it): the motor-model check sees exactly what it sees
+    with a sensor at its nominal zero -- the same residuals on every tick and the same trip."""
+    ref, off = _frozen_run(joint, 0), _frozen_run(joint, shift)
+    k = _first_trip(ref)
+    assert k is not None and ref[k]["status"] & STATUS["TRIP_ENCODER_STUCK"]
+    assert _first_trip(off) == k
+    np.testing.assert_allclose(arr(off, "obs_residual"), arr(ref, "obs_residual"), rtol=1e-9,
+                               atol=0, err_msg=f"residuals with a {shift}-code sensor offset")
+    assert arr(off, "pwm").tolist() == arr(ref, "pwm").tolist()
+
+
 def test_a_narrower_tolerance_box_detects_a_frozen_encoder_sooner():
     """The bound is derived from the tolerance parameters: the same frozen theta encoder on a nominal
     plant is caught sooner when the box is narrowed to an identified motor (+-1 %)."""
