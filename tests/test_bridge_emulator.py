@@ -176,6 +176,44 @@ def test_a_stale_actuate_is_refused_every_time(emu):
     assert s.stale_frames == relay.injected and s.retried_frames == 0 and s.ticks == n
 
 
+class StaleTickRelay(StaleActuateRelay):
+    """Like StaleActuateRelay, but the earlier ACTUATE it sends first carries the sequence number of
+    the current reply: only its tick tells it is stale."""
+
+    def _mangle(self, data, direction):
+        if direction == "to_board":
+            return data
+        out = bytearray()
+        for payload in self._decoder.feed(data):
+            if payload[0] == P.Actuate.CODE:
+                if self._previous is not None:
+                    stale = bytearray(self._previous)
+                    stale[1] = payload[1]                  # the current sequence number
+                    out += P.encode_frame(bytes(stale))
+                    self.injected += 1
+                self._previous = payload
+            out += P.encode_frame(payload)
+        return bytes(out)
+
+
+# issue 21, row "PC side of the link (kaf_link.c)": a reply with the current sequence number but
+# a stale tick must be refused (and counted); accepting it made the outputs differ from the core
+# from tick 1 on.
+def test_a_reply_with_the_current_sequence_number_but_a_stale_tick_is_refused(emu):
+    """Every tick, the previous tick's ACTUATE, relabelled with the current sequence number, reaches
+    the PC first: the slave refuses each one by its tick (counted as stale), steps with the real
+    reply, bit-identical to the in-process core, and never resends."""
+    n = 300
+    with StaleTickRelay(emu.port) as relay:
+        s = make_slave(relay.port, SHORT, timeout_s=10.0, retries=0)
+        try:
+            lockstep(s, SHORT, n)
+        finally:
+            s.terminate()
+    assert relay.injected >= n - 1
+    assert s.stale_frames == relay.injected and s.retried_frames == 0 and s.ticks == n
+
+
 @pytest.mark.integration
 def test_session_survives_corrupted_bytes_and_garbage_bursts(emu):
     """1 % of the bytes corrupted both ways plus garbage bursts: the session completes, bit
