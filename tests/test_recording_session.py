@@ -476,3 +476,108 @@ def test_recording_metadata_names_the_fmus_the_session_ran(tmp_path):
     meta = run_metadata(sc, fmu_dir=worker)
     assert meta["KafController_sha256"] == sha(worker / "KafController.fmu") != default["KafController_sha256"]
     assert "KafBoardIO_sha256" not in meta                    # only what the worker holds
+
+
+# issue 21, row "MCAP writer": a chunk written with flush=True must reach the OS before
+# write_chunk (or, with the writer thread, drain()) returns; without it 0 bytes of a small chunk
+# reached the OS instead of 1969 and the crash bound silently rested on luck.
+@pytest.mark.parametrize("background", [False, True])
+@pytest.mark.parametrize("compression", ["lz4", ""])
+@pytest.mark.parametrize("rows", [1, 20, 400])
+def test_a_chunk_written_with_flush_reaches_the_os_while_the_writer_is_open(tmp_path, background,
+                                                                            compression, rows):
+    """After each flush=True chunk (small ones, that a process buffer would keep), a second handle
+    on the file -- what a kill leaves behind -- reads every byte written so far, and recovering a
+    copy of it keeps every message of every chunk."""
+    from kafsim.orchestrator.recording.writer import McapWriter, RecordGroup
+
+    path = tmp_path / "open.mcap"
+    w = McapWriter(path, compression=compression, background=background)
+    try:
+        sid = w.add_schema("s", "ros2msg", b"float64 x")
+        cid = w.add_channel("/x", sid)
+        g = RecordGroup([(cid, b"\x00\x01\x00\x00" + bytes(8))], rows)
+        x = g.field(0, 4, "<f8", 1)
+        for chunk in range(3):
+            t = np.arange(rows, dtype=np.int64) * 1_000_000 + chunk * 1_000_000_000
+            g.set_times(rows, t)
+            x[:, 0] = t * 1e-9
+            w.write_chunk([("rows", g, t, 0, rows)], flush=True)
+            w.drain()                                  # the chunk is written; no flush() called
+            with open(path, "rb") as other:            # another handle: what the OS holds
+                on_disk = other.read()
+            assert len(on_disk) == w._pos, \
+                f"chunk {chunk}: {len(on_disk)} bytes reached the OS of {w._pos} written"
+            cut = tmp_path / f"cut{chunk}.mcap"
+            cut.write_bytes(on_disk)
+            rep = recover_file(cut, tmp_path / f"rec{chunk}.mcap")
+            assert rep.chunks == chunk + 1 and rep.message_counts == {"/x": rows * (chunk + 1)}
+    finally:
+        w.close()
+
+
+def _parse_mcap_by_the_spec(data: bytes):
+    """Walk an MCAP file's top-level records (https://mcap.dev/spec) without kafsim's reader:
+    returns [(chunk records (decompressed), [(channel id, [(log time, offset)])])]."""
+    import lz4.frame
+    assert data[:8] == b"\x89MCAP0\r\n" and data[-8:] == b"\x89MCAP0\r\n"
+    pos, chunks = 8, []
+    while pos < len(data) - 8:
+        op, length = struct.unpack_from("<BQ", data, pos)
+        body = data[pos + 9:pos + 9 + length]
+        pos += 9 + length
+        if op == 0x06:                                 # Chunk
+            _, _, usize, _, clen = struct.unpack_from("<QQQII", body, 0)
+            comp = body[32:32 + clen].decode()
+            (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
+            records = body[40 + clen:40 + clen + rlen]
+            records = lz4.frame.decompress(records) if comp == "lz4" else records
+            assert comp in ("lz4", "") and len(records) == usize
+            chunks.append((records, []))
+        elif op == 0x07:                               # MessageIndex (after its chunk)
+            ch, nb = struct.unpack_from("<HI", body, 0)
+            pairs = [struct.unpack_from("<QQ", body, 6 + 16 * i) for i in range(nb // 16)]
+            chunks[-1][1].append((ch, pairs))
+        elif op == 0x02:                               # Footer: the summary follows; done
+            break
+    return chunks
+
+
+# issue 21, row "MCAP recovery": the messages of a file cut short outside any chunk (Message records
+# in the data section) are written into new chunks whose message indexes must point at each
+# message; with the offsets not advanced every offset was 0 (kafsim's and the mcap reader hid it).
+@pytest.mark.parametrize("n", [1, 7, 12_345])
+def test_every_message_index_offset_of_a_recovered_unchunked_file_points_at_its_message(tmp_path, n):
+    """An unchunked file of n messages on two channels, cut mid-message: the recovered file, parsed by
+    hand per the MCAP spec, has a message index entry for every message kept, each pointing at a
+    Message record of that channel with that log time, and together covering them all once."""
+    from kafsim.orchestrator.recording.writer import MAGIC, Opcode, encode_record, message_record, string_field
+    recs = [MAGIC, encode_record(Opcode.HEADER, string_field("") + string_field("by hand")),
+            encode_record(Opcode.SCHEMA, struct.pack("<H", 1) + string_field("s") + string_field("ros2msg")
+                          + struct.pack("<I", 9) + b"float64 x")]
+    for cid, topic in ((1, "/a"), (2, "/b")):
+        recs.append(encode_record(Opcode.CHANNEL, struct.pack("<HH", cid, 1) + string_field(topic)
+                                  + string_field("cdr") + struct.pack("<I", 0)))
+    sent = {}
+    for k in range(n):
+        cid = 1 + (k % 3 == 2)                         # uneven interleaving of the two channels
+        payload = b"\x00\x01\x00\x00" + struct.pack("<d", k) + bytes(k % 5)   # varying lengths
+        recs.append(message_record(cid, k, 1_000_000 * k, 0, payload))
+        sent[(cid, 1_000_000 * k)] = recs[-1]
+    data = b"".join(recs)
+    src = tmp_path / "loose.mcap"
+    src.write_bytes(data + recs[-1][:-3] if n > 1 else data)        # a last message cut short too
+    rep = recover_file(src, tmp_path / "loose.recovered.mcap")
+    assert rep.messages == n
+    seen = set()
+    for records, indexes in _parse_mcap_by_the_spec(rep.output.read_bytes()):
+        for ch, pairs in indexes:
+            for log_t, off in pairs:
+                op, length, mcid, _, mlog = struct.unpack_from("<BQHIQ", records, off)
+                assert (op, mcid, mlog) == (Opcode.MESSAGE, ch, log_t), \
+                    f"index entry (channel {ch}, t {log_t}) at offset {off} points at " \
+                    f"opcode {op:#x}, channel {mcid}, t {mlog}"
+                if (ch, log_t) in sent:
+                    assert records[off:off + 9 + length] == sent[(ch, log_t)]
+                    seen.add((ch, log_t))
+    assert seen == set(sent)
