@@ -58,6 +58,34 @@ def test_every_tolerance_has_a_source_and_a_range():
         assert not t.assumption or "assumption" in t.source, t.key
 
 
+# issue 21, row "tolerance model": the winding's warm-up (motor.warm_up, up to +40 K) belongs in the
+# resistance range; leaving it out shrank model_r_max from 1.3145 to 1.1429 (and the Monte Carlo's
+# R_theta range from 0.930 to 0.809), so a motor hot from earlier sessions lay outside the box.
+def test_the_resistance_range_holds_every_documented_winding_temperature():
+    """Every corner of the documented spreads of R (part-to-part x ambient x warm-up, copper's
+    +0.39 %/K, docs/safety.md) lies inside [model_r_min, model_r_max], the firmware's defaults, and
+    the extreme corners are the range's ends (rounded outwards to 6 digits)."""
+    d = cp.DEFAULTS
+    factors = {}
+    for mfg in (tm.R_MFG.lo, tm.R_MFG.hi):
+        for amb in (tm.T_AMBIENT.lo, tm.T_AMBIENT.nominal, tm.T_AMBIENT.hi):
+            for warm in (tm.T_WARM.lo, tm.T_WARM.hi / 2, tm.T_WARM.hi):
+                factors[(mfg, amb, warm)] = mfg * (1 + tm.COPPER_TEMPCO * (amb - 25.0 + warm))
+    for (mfg, amb, warm), f in factors.items():
+        # (1e-9: the outward rounding's own slack, tolerance_model._round6)
+        assert d["model_r_min"] * (1 - 1e-9) <= f <= d["model_r_max"] * (1 + 1e-9), \
+            f"R factor {f:.5g} (part x{mfg}, {amb} C, +{warm} K) outside " \
+            f"[{d['model_r_min']}, {d['model_r_max']}]"
+    assert max(factors.values()) == pytest.approx(d["model_r_max"], rel=1e-5)
+    assert min(factors.values()) == pytest.approx(d["model_r_min"], rel=1e-5)
+    # the Monte Carlo's hottest start, warmed for its whole session, ends at the top of the range
+    from kafsim.fmus.plant.model import plant_parameters
+    r_theta = plant_parameters(2).motor[0].R
+    hi = _mc_corner("hi")
+    end = hi["plant.R_theta"] * (1 + hi["plant.R_warmup_theta"] * tm.MC_SESSION_S)
+    assert end == pytest.approx(d["model_r_max"] * r_theta, rel=1e-5)
+
+
 def _mc_corner(which: str) -> dict:
     return {k: v["uniform"][0 if which == "lo" else 1] for k, v in tm.monte_carlo_block().items()}
 
