@@ -109,6 +109,24 @@ def test_event_assessment_measures_from_the_first_fault():
     assert _judge(plain, none) == (False, 'no event "safety trip" in the session')
 
 
+# issue 21, row "within_ms_of_fault": a trip exactly at the window's end passes (the float of
+# 1.050 s - 1.000 s is 50.00000000000004 ms, so an exact comparison failed it); one tick later fails.
+@pytest.mark.parametrize("window_ms", [1, 7, 50, 100, 333])
+def test_a_trip_exactly_at_the_end_of_the_window_passes_and_one_tick_later_fails(window_ms):
+    """Events at t = k*1 ms (as a session reports them, integer ns times 1e-9), over a sweep of fault
+    ticks: the trip window_ms after the fault passes, window_ms + 1 ms after it fails."""
+    blk = f'[[expect]]\nevent = "safety trip"\nwithin_ms_of_fault = {window_ms}\n'
+    sc = BASE + FAULT
+    rng = np.random.default_rng(window_ms)
+    fault_ticks = [1000, 1001, 999_999, *rng.integers(1, 3_000_000, 60).tolist()]
+    for k0 in fault_ticks:
+        for dk, passes in ((window_ms, True), (window_ms + 1, False)):
+            s = _events(((k0 * 1_000_000) * 1e-9, "fault injected: theta encoder stuck"),
+                        (((k0 + dk) * 1_000_000) * 1e-9, "safety trip: encoder stuck"))
+            ok, msg = _judge(blk, s, sc)
+            assert ok is passes, f"fault at tick {k0}, trip {dk} ms later: {msg}"
+
+
 # ------------------------------------------------------------------ bad expectations
 @pytest.mark.parametrize("block,words", [
     ('metric = "rms_deg.psi"\nlt = 1', ["expect[0].metric", "rms_deg.psi", "rms_deg.theta"]),
@@ -290,6 +308,22 @@ def test_tube_is_the_band_over_the_time_window():
     np.testing.assert_allclose(hi[:, 0], [0.0, 0.0, 1.5, 0.0, 0.0, 0.0])
 
 
+# issue 21, row "baseline tube": the tube's half width is abs_tol + rel_tol*|x_ref|; without the abs
+# lo > hi for negative values and the baseline lay outside its own tube.
+@pytest.mark.parametrize("rel_tol", [1e-3, 0.05, 0.5])
+@pytest.mark.parametrize("time_tol_ns", [0, 2_000_000])
+def test_the_tube_contains_its_baseline_and_has_its_width_for_negative_values(rel_tol, time_tol_ns):
+    """Values of both signs (and 0): lo <= x_ref <= hi everywhere; without a time window the half
+    width is exactly rel_tol*|x_ref| on each side."""
+    t = np.arange(200, dtype=np.int64) * 1_000_000
+    x = np.column_stack([np.sin(t * 2e-8) * 3.0, -np.linspace(0.5, 7.0, 200), np.linspace(-1, 1, 200)])
+    lo, hi = tube(t, x, 0.0, rel_tol, time_tol_ns)
+    assert np.all(lo <= x) and np.all(x <= hi), "the baseline lies outside its own tube"
+    if time_tol_ns == 0:
+        np.testing.assert_allclose(hi - x, rel_tol * np.abs(x), rtol=1e-12, atol=1e-15)
+        np.testing.assert_allclose(x - lo, rel_tol * np.abs(x), rtol=1e-12, atol=1e-15)
+
+
 @pytest.fixture(scope="module")
 def short_session():
     from kafsim.orchestrator.session import run_session
@@ -334,6 +368,28 @@ def test_a_time_shift_within_time_tol_passes_beyond_it_fails(tmp_path, short_ses
     late[5:, col] = rows[:-5, col]                        # theta 5 ms late
     assert not _tube_assessment(tmp_path, short_session, 1e-9, 4.0).evaluate({}, (t, late)).passed
     assert _tube_assessment(tmp_path, short_session, 1e-9, 5.0).evaluate({}, (t, late)).passed
+
+
+# issue 21, row "baseline tube", end to end: a run judged against its own baseline with a relative
+# tolerance passes, whatever the signs of its values; 1.1 x rel_tol off at a negative value fails.
+def test_a_run_passes_the_relative_tube_of_its_own_baseline_with_negative_values(tmp_path, short_session):
+    from kafsim.orchestrator.observers import RECORD_COLUMNS
+    res = short_session
+    sig = "/motors/current"
+    path = tmp_path / "b.mcap"
+    write_baseline(path, res.log.t_ns[: res.log.n], res.log.data[: res.log.n], [sig], {"scenario": "t"})
+    (a,) = _sc(f'[[expect]]\nbaseline = "b.mcap"\nsignals = ["{sig}"]\nabs_tol = 0.0\nrel_tol = 0.01\n').expect
+    a = dataclasses.replace(a, data=read_baseline(path), file=path)
+    t, rows = res.log.t_ns[: res.log.n], res.log.data[: res.log.n]
+    col = RECORD_COLUMNS.index("current_theta")
+    assert (rows[:, col] < 0).sum() > 100 and (rows[:, col] > 0).sum() > 100   # both signs
+    v = a.evaluate({}, res)
+    assert v.passed, v.message
+    neg = int(np.flatnonzero(rows[:, col] < -0.1)[0])
+    for factor, passes in ((0.9, True), (1.1, False)):
+        moved = rows.copy()
+        moved[neg, col] += factor * 0.01 * moved[neg, col]           # further from zero
+        assert a.evaluate({}, (t, moved)).passed is passes, factor
 
 
 def test_a_run_shorter_than_the_baseline_fails(tmp_path, short_session):
