@@ -319,6 +319,36 @@ def test_a_killed_worker_costs_a_retry_not_the_sweep(long_sweep):
     assert _rows(d / "killed.csv") == ref                         # every row, and the same rows
 
 
+class _KillsItsWorker:
+    """Unpickled in a pool worker, it notes the attempt in ``log`` and SIGKILLs that worker (the
+    shell os.system starts has the worker as its parent): a case that always kills its worker."""
+
+    def __init__(self, log: Path):
+        self.log = log
+
+    def __reduce__(self):
+        return (os.system, (f"echo attempt >> '{self.log}'; kill -9 $PPID",))
+
+
+# issue 21, row "runner retry": a case whose worker always dies is run at most MAX_ATTEMPTS (3)
+# times; `>` for `>=` on the limit ran it 4 times.
+def test_a_case_that_always_kills_its_worker_runs_exactly_max_attempts_times(tmp_path):
+    from types import SimpleNamespace
+
+    from kafsim.orchestrator.runner import MAX_ATTEMPTS, CaseTask, Runner
+    assert MAX_ATTEMPTS == 3
+    log = tmp_path / "attempts.log"
+    task = CaseTask(case=SimpleNamespace(index=0), fmus=None, assessments=[_KillsItsWorker(log)])
+    with Runner(fmus=None, jobs=1, in_process=False) as runner:
+        out = runner.run([task])
+    runs = log.read_text().splitlines() if log.exists() else []
+    assert len(runs) == MAX_ATTEMPTS, f"the case ran {len(runs)} times"
+    r = out.results[0]
+    assert not r.passed and r.attempts == MAX_ATTEMPTS
+    assert r.error == f"a worker died {MAX_ATTEMPTS} times while this case was unfinished"
+    assert out.retried == [(0, "worker died")] * (MAX_ATTEMPTS - 1)
+
+
 def test_ctrl_c_cancels_and_still_writes_the_finished_rows(long_sweep):
     d, ref = long_sweep
     proc = _start_sweep(d, "interrupted.csv")
