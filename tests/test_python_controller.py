@@ -74,6 +74,62 @@ def test_python_pi_controller_reproduces_the_c_controllers_session(py_fmu):
     assert np.array_equal(py_res.log.columns(cols), c_res.log.columns(cols))
 
 
+_RUN_EXPORTED = """
+import json, sys
+from kafsim.fmus.controller.fmu import INPUTS, OUTPUTS
+from kafsim.orchestrator.fmu_slave import FmuSlave
+from kafsim.orchestrator.slave import SlaveError
+path, t0, n, dt = sys.argv[1], int(sys.argv[2]), int(sys.argv[3]), 1_000_000
+s = FmuSlave("controller", path)
+s.setup(t0, {})
+s.bind([v for v, _ in INPUTS], [v for v, _ in OUTPUTS])
+got = []
+try:
+    for k in range(n):
+        s.set_inputs([k // 50, 0, -(k // 80), 0, 2069 + k % 3, 2069, 2068])
+        s.step(t0 + k * dt, dt)
+        got.append(s.get_outputs())
+except SlaveError as exc:
+    got.append(str(exc))
+print(json.dumps(got))
+"""
+
+
+def _run_exported(path, t0_ns: int, n: int) -> list:
+    """Step the exported FMU as kafsim's master does (FmuSlave, integer ns) from start time t0_ns,
+    n ticks on its grid t0 + k*tick, in a fresh interpreter (pythonfmu's FMU cannot be instantiated
+    again in a process where an instance was freed: it crashes). Returns each tick's outputs; a
+    failed step ends the list with its SlaveError text."""
+    import json
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", _RUN_EXPORTED, str(path), str(t0_ns), str(n)],
+                          capture_output=True, text=True, cwd=REPO, timeout=600)
+    assert proc.returncode == 0, proc.stderr
+    return json.loads(proc.stdout.splitlines()[-1])
+
+
+# issue 21, row "exported Python controller": the tick grid counts from the experiment's start time;
+# a grid from 0 made the first doStep fail from startTime = 1 s.
+@pytest.fixture(scope="module")
+def from_zero(py_fmu):
+    return _run_exported(py_fmu, 0, 400)
+
+
+@pytest.mark.parametrize("t0_ns", [1_000_000_000, 500_000_000, 1_234_567_000_000])
+def test_an_exported_controller_started_later_steps_on_its_grid_like_one_started_at_zero(
+        py_fmu, from_zero, t0_ns):
+    """startTime = t0: every doStep on t0 + k*tick_s is accepted, and the controller's outputs
+    equal those of a start at 0 tick for tick (the law only counts ticks), through the start-up
+    calibration into the approach."""
+    from kafsim.fmus.controller.fmu import OUTPUTS
+    got = _run_exported(py_fmu, t0_ns, len(from_zero))
+    assert not isinstance(got[-1], str), got[-1]
+    assert got == from_zero
+    pwm = [v for v, _ in OUTPUTS].index("pwm_theta")
+    assert len(from_zero) == 400 and any(r[pwm] for r in from_zero)   # the loop drove the motors
+
+
 def test_run_with_a_controller_fmu_of_another_interface_is_a_clean_input_error(tmp_path):
     from kafsim.fmus.rig import DEFAULT_OUT, build_all
     plant = build_all(DEFAULT_OUT)["KafPlant"]
