@@ -89,9 +89,42 @@ def test_junit_is_valid_against_the_schema_and_counts_tests_and_failures(suite_r
     assert "rerun: kafsim run cases/strict.toml --case 1" in cases[1].find("system-out").text
     quick = suites["cases/quick.toml"].find("testcase")
     assert quick.find("failure") is None and quick.get("name") == "quick"
+    assert suites["cases/quick.toml"].get("failures") == "0"        # issue 21: its own count only
     # the schema rejects what CI servers would: break one required attribute
     del cases[0].attrib["classname"]
     assert not schema.validate(doc)
+
+
+# issue 21, row "JUnit writer": each <testsuite> counts its own failures and errors; counting the
+# whole run made a passing suite report failures="2".
+def test_each_junit_suite_counts_only_its_own_failures_and_errors():
+    from types import SimpleNamespace
+
+    from lxml import etree
+
+    from kafsim.orchestrator.runner import CaseResult
+    from kafsim.orchestrator.suite import SuiteCase, junit_xml
+
+    def case(source, key, name):
+        sc = SimpleNamespace(scenario=SimpleNamespace(name=name), index=key, label="", from_sweep=False,
+                             rerun_command=f"kafsim run {source}", params={}, seed=None)
+        return SuiteCase(file=Path(source), source=source, case=sc, key=key)
+
+    ok = [("completed", "outcome", True, "completed", None)]
+    bad = [("expect[0]", "metric", False, "rms_deg.phi = 1 is not < 0.1", 1.0)]
+    summary = {"outcome": "completed", "stop_reason": "session finished", "steps": 10}
+    cases = [case("a.toml", 0, "a"), case("a.toml", 1, "a2"),              # both pass
+             case("b.toml", 2, "b"), case("b.toml", 3, "b2"), case("b.toml", 4, "b3"),   # 2 fail
+             case("c.toml", 5, "c"), case("c.toml", 6, "c2")]              # 1 error, 1 not run
+    results = {0: CaseResult(0, summary, ok), 1: CaseResult(1, summary, ok),
+               2: CaseResult(2, summary, bad), 3: CaseResult(3, summary, ok), 4: CaseResult(4, summary, bad),
+               5: CaseResult(5, error="a worker died 3 times while this case was unfinished")}
+    root = etree.fromstring(junit_xml(cases, results, 1.0).encode())
+    schema = etree.XMLSchema(etree.parse(str(XSD)))
+    assert schema.validate(root.getroottree()), schema.error_log
+    got = {s.get("name"): (s.get("tests"), s.get("failures"), s.get("errors")) for s in root.findall("testsuite")}
+    assert got == {"a.toml": ("2", "0", "0"), "b.toml": ("3", "2", "0"), "c.toml": ("2", "0", "2")}
+    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("7", "2", "2")
 
 
 def test_the_report_links_a_png_and_the_recording_of_each_failed_case(suite_run):
