@@ -57,7 +57,9 @@ system-deps:
 # (1620 sessions: `make safety-report`; tests/test_safety.py runs a reduced draw of both)
 CI_SCENARIOS = $(filter-out scenarios/safety-%.toml,$(wildcard scenarios/*.toml))
 
+# issue 20: the rooms' layers (pyproject.toml [tool.importlinter]; docs/architecture.md) before the tests
 test: $(STAMP) system-deps
+	$(BIN)/python tests/lint_layers.py
 	$(BIN)/python -m pytest
 	$(BIN)/kafsim test $(CI_SCENARIOS) --junit build/junit-scenarios.xml
 

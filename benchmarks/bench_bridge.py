@@ -168,10 +168,10 @@ def realtime_sessions(seconds: float, port: str | None = None, rounds: int = 1) 
     """The real-time figures, ``rounds`` times: the machine's floor, then paper-sim --realtime with
     the FMU and the board; each with the CPU time the host took from the machine meanwhile."""
     import warnings
-    from docblocks import machine_state, steal_ms
+    from docblocks import HostSteal, machine_state
     from kafsim.orchestrator.realtime import Pacer, enter_realtime, leave_realtime
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     state, detail = machine_state()
     say(f"real-time sessions, {seconds:g} s each, {rounds} round(s) (machine {state}: {detail}); "
         "target: at most 0.1 % missed")
@@ -179,28 +179,25 @@ def realtime_sessions(seconds: float, port: str | None = None, rounds: int = 1) 
     out = []
     for _ in range(rounds):
         got, why = enter_realtime()
-        s0 = steal_ms()
         try:
-            floor = Pacer(1_000_000)
-            floor.idle_run(int(seconds * 1000))
+            with HostSteal() as steal:
+                floor = Pacer(1_000_000)
+                floor.idle_run(int(seconds * 1000))
         finally:
             leave_realtime(got)
-        s1 = steal_ms()
         row = {"floor": floor.stats()}
-        say(_rt_line("floor: an idle paced loop in C", row["floor"], None if s0 is None else s1 - s0)
+        say(_rt_line("floor: an idle paced loop in C", row["floor"], steal.ms)
             + ("" if not why else f"  [{why}]"))
         for controller in ("fmu", f"serial:{port}" if port else "emulator"):
             with warnings.catch_warnings():
                 warnings.simplefilter("ignore")
-                s0 = steal_ms()
-                res = run_session(sc, controller=controller, duration_s=seconds, realtime=True)
-                s1 = steal_ms()
+                with HostSteal() as steal:
+                    res = run_session(sc, controller=controller, duration_s=seconds, realtime=True)
             if res.error is not None:
                 say(f"{controller}: {res.error}")
                 continue
             row[controller] = res.realtime
-            say(_rt_line(f"kafsim run --realtime --controller {controller}", res.realtime,
-                         None if s0 is None else s1 - s0)
+            say(_rt_line(f"kafsim run --realtime --controller {controller}", res.realtime, steal.ms)
                 + f"  ({res.kernel_steps} of {res.steps} steps in the C kernel)")
         out.append(row)
     return out

@@ -26,11 +26,11 @@ from pathlib import Path
 
 from kafsim.fmus.rig import build_all
 from kafsim.orchestrator.scenario import load_scenario
-from kafsim.orchestrator.session import run_session
+from kafsim.sessions import run_session
 from kafsim.orchestrator.transforms import QuantisationConfig
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
-from docblocks import machine_state, steal_ms, write_block  # noqa: E402
+from docblocks import HostSteal, machine_state, write_block  # noqa: E402
 
 J4 = ("theta", "phi", "alpha", "psi")
 J3 = ("theta", "phi", "alpha")
@@ -54,7 +54,7 @@ def orchestrator_run(seconds, quantised=True, record=False, kernel=True):
         sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False))
     rec = None
     if record:
-        from kafsim.orchestrator.recording_glue import open_recorder
+        from kafsim.sessions.recorder import open_recorder
         rec, _ = open_recorder(Path(tempfile.mkdtemp()) / "bench.mcap", sc)
     res, total, cpu_total = _timed(lambda: run_session(sc, duration_s=seconds, recorder=rec))
     close = cpu_close = 0.0
@@ -273,14 +273,13 @@ def main(argv=None):
     args = ap.parse_args(argv)
     warnings.simplefilter("ignore")
     machine = machine_state()
-    s0 = steal_ms()
-    runs = measure(args.seconds, args.repeat)
-    s1 = steal_ms()
+    with HostSteal() as steal:
+        runs = measure(args.seconds, args.repeat)
     r = ratios(runs)
     text = report(runs, r, args.seconds)
-    if s0 is not None:
-        text += (f"\n\nThe host took {s1 - s0:.0f} ms of CPU time from this virtual machine while these runs "
-                 "were measured (steal, /proc/stat): a run that loses a slice shows it as a slower repetition.")
+    if steal.ms is not None:
+        text += "\n\n" + steal.sentence("while these runs were measured")[:-1] + (
+            ": a run that loses a slice shows it as a slower repetition.")
     print(f"machine: {machine[0]} ({machine[1]})\n{text}")
     if args.json:
         Path(args.json).write_text(json.dumps({"runs": runs, "ratios": r, "machine": machine}, indent=2))

@@ -59,7 +59,7 @@ lt = 1.5
 
 def _cases(n_per_subject: int, duration: float | None):
     from kafsim.orchestrator.scenario import parse_scenario
-    from kafsim.orchestrator.suite import SuiteCase
+    from kafsim.sessions.suite import SuiteCase
     from kafsim.orchestrator.sweep import expand
     text = CASES_TOML.format(duration=f"duration_s = {duration}" if duration else "", n=n_per_subject)
     sc = parse_scenario(text, "bench")
@@ -69,7 +69,8 @@ def _cases(n_per_subject: int, duration: float | None):
 def _bare(cases, fmu_dir=None, cpu=False):
     """A bare loop; with ``fmu_dir``, ``run_session(..., build=False)`` as the runner's workers call it.
     Its wall time, or ``(wall, CPU)`` with ``cpu``."""
-    from kafsim.orchestrator.session import run_session, summarise
+    from kafsim.orchestrator.session import summarise
+    from kafsim.sessions import run_session
     t0, c0 = time.perf_counter(), time.process_time()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -82,30 +83,22 @@ def _bare(cases, fmu_dir=None, cpu=False):
     return (wall, c) if cpu else wall
 
 
-def _runner_cpu(cases, fmus):
-    """``(wall, CPU)`` of a Runner with ``jobs=1`` over ``cases`` in this process (start-up included)."""
-    from kafsim.orchestrator.runner import Runner
-    from kafsim.orchestrator.suite import make_tasks
+def _runner(cases, fmus, warm: bool = True, **kw):
+    """A Runner (``kw``: ``jobs``, ``scheduler``) over ``cases``, its start-up included:
+    ``(wall, CPU of this process)`` of that cold run, then the wall time of a second, warm run of
+    the same cases on the same workers (None without ``warm``)."""
+    from kafsim.sessions.runner import Runner
+    from kafsim.sessions.suite import make_tasks
     t0, c0 = time.perf_counter(), time.process_time()
-    with Runner(fmus, jobs=1) as r:
-        out = r.run(make_tasks(cases, fmus))
-    assert len(out.results) == len(cases) and all(x.passed for x in out.results.values()), "a case failed"
-    return time.perf_counter() - t0, time.process_time() - c0
-
-
-def _runner(cases, fmus, **kw):
-    """Wall time of a Runner over ``cases`` (its start-up included) and of a second, warm run."""
-    from kafsim.orchestrator.runner import Runner
-    from kafsim.orchestrator.suite import make_tasks
-    t0 = time.perf_counter()
     with Runner(fmus, **kw) as r:
         out = r.run(make_tasks(cases, fmus))
-        cold = time.perf_counter() - t0
+        cold = time.perf_counter() - t0, time.process_time() - c0
         assert len(out.results) == len(cases) and all(x.passed for x in out.results.values()), "a case failed"
+        if not warm:
+            return cold, None
         t1 = time.perf_counter()
         r.run(make_tasks(cases, fmus))
-        warm = time.perf_counter() - t1
-    return cold, warm
+        return cold, time.perf_counter() - t1
 
 
 def main(argv=None) -> int:
@@ -113,9 +106,9 @@ def main(argv=None) -> int:
     ap.add_argument("--write-docs", action="store_true", help="rewrite the sweep-speed block of docs/cosimulation.md")
     args = ap.parse_args(argv)
     import docblocks
-    from docblocks import steal_ms
-    from kafsim.orchestrator.runner import Runner, fmu_set
-    from kafsim.orchestrator.suite import make_tasks
+    from docblocks import HostSteal
+    from kafsim.sessions.runner import Runner, fmu_set
+    from kafsim.sessions.suite import make_tasks
     machine = docblocks.machine_state()
     fmus = fmu_set()
     lines = []
@@ -127,12 +120,12 @@ def main(argv=None) -> int:
     # 1. overhead per case, in one process
     few = _cases(4, 20.0)                       # 12 cases of 20 s
     _bare(few[:2])                               # warm the caches on both sides
-    steal0 = steal_ms()
+    steal = HostSteal().start()
     bare, bare_nb, runner = [], [], []
     for _ in range(5):                          # interleaved, best of 5 each
         bare.append(_bare(few, cpu=True))
         bare_nb.append(_bare(few, Path(fmus.source_dir), cpu=True))
-        runner.append(_runner_cpu(few, fmus))
+        runner.append(_runner(few, fmus, warm=False, jobs=1)[0])
     (bw, bc), (nw, nc), (rw, rc) = (tuple(min(x[i] for x in side) for i in (0, 1)) for side in (bare, bare_nb, runner))
     r1, r1nb = rc / bc - 1, rc / nc - 1
     n = len(few)
@@ -157,13 +150,13 @@ def main(argv=None) -> int:
         if have_dask:
             dask.append(_runner(many, fmus, scheduler="local:2"))
     serial_s = min(serial)
-    pool_cold, pool_warm = min(p[0] for p in pool), min(p[1] for p in pool)
+    pool_cold, pool_warm = min(p[0][0] for p in pool), min(p[1] for p in pool)
     r2 = serial_s / pool_cold
     say(f"| --jobs 2 vs a serial loop, {len(many)} full sessions (pool start-up counted; best of 3) | {r2:.2f}x "
         f"({pool_cold:.1f} s vs {serial_s:.1f} s; warm pool {serial_s / pool_warm:.2f}x) | at least 1.7x | "
         f"{'met' if r2 >= 1.7 else 'NOT met'} |")
     if have_dask:
-        dask_cold, dask_warm = min(d[0] for d in dask), min(d[1] for d in dask)
+        dask_cold, dask_warm = min(d[0][0] for d in dask), min(d[1] for d in dask)
         r3, r3w = dask_cold / pool_cold - 1, dask_warm / pool_warm - 1
         verdict = "met" if max(r3, r3w) <= 0.15 else ("met warm, NOT with start-up" if r3w <= 0.15 else
                                                       ("met with start-up, NOT warm" if r3 <= 0.15 else "NOT met"))
@@ -182,10 +175,8 @@ def main(argv=None) -> int:
     say(f"| worker memory after 500 vs after 50 cases (one pool worker, 0.5 s sessions) | {m500 - m50:+.1f} MB "
         f"({m50:.0f} -> {m500:.0f} MB resident) | within 50 MB | {'met' if abs(m500 - m50) <= 50 else 'NOT met'} |")
 
-    steal1 = steal_ms()
-    tail = ("" if steal0 is None else
-            f"\n\nThe host took {steal1 - steal0:.0f} ms of CPU time from this machine during these measurements "
-            "(steal, /proc/stat).")
+    steal.stop()
+    tail = "" if steal.ms is None else f"\n\n{steal.sentence('during these measurements')}"
     print(tail.strip())
     if args.write_docs:
         body = "| measure | measured | target | |\n|---|---|---|---|\n" + "\n".join(lines) + tail

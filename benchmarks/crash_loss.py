@@ -64,8 +64,8 @@ from pathlib import Path
 duration = float(sys.argv[1])
 from kafsim.fmus.rig import build_all
 from kafsim.orchestrator.scenario import load_scenario
-from kafsim.orchestrator.session import run_session
-from kafsim.orchestrator.recording_glue import open_recorder
+from kafsim.sessions import run_session
+from kafsim.sessions.recorder import open_recorder
 build_all()
 sc = load_scenario("paper-sim")
 

@@ -25,6 +25,7 @@ Writers call :func:`write_block` (``id``, the body, and whether the machine was 
 
 from __future__ import annotations
 
+import ast
 import datetime as _dt
 import hashlib
 import importlib
@@ -35,8 +36,8 @@ import time
 from dataclasses import dataclass
 from pathlib import Path
 
-__all__ = ["REPO", "Block", "BLOCKS", "block", "inputs_digest", "machine_state", "write_block", "read_blocks",
-           "header_fields", "stale_blocks"]
+__all__ = ["REPO", "Block", "BLOCKS", "block", "input_files", "inputs_digest", "machine_state", "write_block", "read_blocks",
+           "header_fields", "stale_blocks", "HostSteal", "steal_ms", "machine_state"]
 
 REPO = Path(__file__).resolve().parent.parent
 _BLOCK_RE = re.compile(r"<!-- BEGIN GENERATED (?P<id>[\w.-]+) -->\n(?P<body>.*?)<!-- END GENERATED (?P=id) -->",
@@ -78,64 +79,54 @@ class Block:
         return getattr(importlib.import_module(mod), fn)()
 
 
-#: every generated block of README.md and docs/ (tests/test_docs_generated.py checks both ways)
-_DESIGN = ("design/*.py",)
-#: what a session's numbers depend on: the C of plant, board, controller, FMU slave and step kernel,
-#: the orchestrator, the presets
-_SESSION = ("fmus/**/*.c", "fmus/**/*.h", "fmus/**/*.py", "hw_bridge/firmware/core/*", "hw_bridge/firmware/*.py",
-            "orchestrator/**/*.py", "orchestrator/kernel/*.c", "orchestrator/kernel/*.h", "scenarios/*.toml")
+#: every generated block of README.md and docs/ (tests/test_docs_generated.py checks both ways).
+#: A measured or pinned block's ``inputs`` name the script that produces it (and data files it reads
+#: that its code does not name); :func:`input_files` finds the rest: the modules it imports, the C it
+#: compiles, the presets it names.
 _RESULTS = "python benchmarks/results_table.py --write-docs"
-#: the safety Monte Carlo's figures: everything a session depends on, and the driver
-_SAFETY_INPUTS = _SESSION + ("benchmarks/safety_mc.py",)
 _COSIM = "python benchmarks/bench_cosim.py --write-docs"
+#: the safety Monte Carlo's figures: the driver and the presets it sweeps
+_SAFETY_INPUTS = ("benchmarks/safety_mc.py", "scenarios/safety-tolerance.toml", "scenarios/safety-faults.toml")
 BLOCKS: tuple[Block, ...] = (
     Block("axis-seeds", "docs/kinematics.md", "python benchmarks/axis_seeds.py --write-docs", "pinned",
-          _DESIGN + ("benchmarks/axis_seeds.py",)),
+          ("benchmarks/axis_seeds.py",)),
     Block("axis-sensitivity", "docs/kinematics.md", "python benchmarks/axis_seeds.py --write-docs", "pinned",
-          _DESIGN + ("benchmarks/axis_seeds.py",)),
+          ("benchmarks/axis_seeds.py",)),
     Block("axis-bench", "docs/kinematics.md", "python benchmarks/bench_axis.py --write-docs", "measured",
-          _DESIGN + ("benchmarks/bench_axis.py",)),
+          ("benchmarks/bench_axis.py",)),
     Block("results-torques", "docs/results.md", _RESULTS, "exact", render="results_table:torques_block"),
     Block("results-rms", "docs/results.md", _RESULTS, "exact", render="results_table:rms_block"),
     Block("results-phi-sizing", "docs/results.md", _RESULTS, "exact", render="results_table:phi_sizing_block"),
-    Block("results-stuck", "docs/results.md", _RESULTS, "pinned", _SESSION + ("benchmarks/results_table.py",)),
+    Block("results-stuck", "docs/results.md", _RESULTS, "pinned", ("benchmarks/results_table.py",)),
     Block("readme-results", "README.md", _RESULTS, "exact", render="results_table:readme_results_block"),
-    Block("cosim-speed", "docs/cosimulation.md", _COSIM, "measured", _SESSION + ("benchmarks/bench_cosim.py",)),
-    Block("readme-speed", "README.md", _COSIM, "measured", _SESSION + ("benchmarks/bench_cosim.py",)),
+    Block("cosim-speed", "docs/cosimulation.md", _COSIM, "measured", ("benchmarks/bench_cosim.py",)),
+    Block("readme-speed", "README.md", _COSIM, "measured", ("benchmarks/bench_cosim.py",)),
     # issue 16: the recorder's crash bound, measured by killing real sessions; the recorder's speed
     Block("recording-crash-loss", "docs/recording.md", "python benchmarks/crash_loss.py --write-doc", "measured",
-          inputs=("benchmarks/crash_loss.py", "orchestrator/recording/session.py", "orchestrator/recording/writer.py",
-                  "orchestrator/recording/recovery.py", "orchestrator/recording/kaf_rec.c")),
+          inputs=("benchmarks/crash_loss.py",)),
     Block("recording-speed", "docs/recording.md", "python benchmarks/bench_recording.py --write-doc", "measured",
-          inputs=("benchmarks/bench_recording.py", "orchestrator/recording/session.py",
-                  "orchestrator/recording/writer.py", "orchestrator/recording/cdr.py",
-                  "orchestrator/recording/kaf_rec.c")),
+          inputs=("benchmarks/bench_recording.py",)),
     Block("plant-integration-error", "docs/model.md", "python benchmarks/plant_integration_error.py --write-docs",
-          "measured", _SESSION + ("benchmarks/plant_integration_error.py",)),
+          "measured", ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",
           render="summary_keys:render"),
     Block("sweep-speed", "docs/cosimulation.md", "python benchmarks/bench_sweep.py --write-docs", "measured",
-          ("benchmarks/bench_sweep.py", "orchestrator/runner.py")),
+          ("benchmarks/bench_sweep.py",)),
     Block("protocol-params", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:params_table"),
     Block("protocol-layout", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:layout_block"),
     Block("bench-bridge", "docs/hil.md", "python benchmarks/bench_bridge.py --write", "measured",
-          inputs=("hw_bridge/link/*", "hw_bridge/serial_slave.py", "hw_bridge/transport.py", "hw_bridge/firmware/host/*",
-                  "hw_bridge/firmware/core/kaf_proto.c", "orchestrator/kernel/kaf_*.c", "benchmarks/bench_bridge.py")),
+          inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
-          inputs=("hw_bridge/firmware/core/*.[ch]", "hw_bridge/firmware/qemu/*", "hw_bridge/firmware/m3/*.c",
-                  "hw_bridge/pil.py", "benchmarks/pil_report.py")),
+          inputs=("benchmarks/pil_report.py",)),
     # issue 13: docs/safety.md (make safety-report: the Monte Carlo of scenarios/safety-*.toml)
     Block("safety-tolerances", "docs/safety.md", "make safety-report", "exact", render="safety_mc:tolerance_doc"),
     Block("safety-bounds", "docs/safety.md", "make safety-report", "exact", render="safety_mc:bounds_doc"),
-    Block("safety-tolerance", "docs/safety.md", "make safety-report", "pinned",
-          _SAFETY_INPUTS + ("scenarios/safety-tolerance.toml",)),
-    Block("safety-faults", "docs/safety.md", "make safety-report", "pinned",
-          _SAFETY_INPUTS + ("scenarios/safety-faults.toml",)),
+    Block("safety-tolerance", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
+    Block("safety-faults", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
-    Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned",
-          _SAFETY_INPUTS + ("scenarios/safety-faults.toml",)),
+    Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
 )
 
 
@@ -146,15 +137,235 @@ def block(block_id: str) -> Block:
     raise KeyError(f"no generated block {block_id!r} in benchmarks/docblocks.py")
 
 
-def inputs_digest(globs) -> str:
-    """sha256 (first 12 hex digits) over the paths and contents of the files matched by ``globs``."""
-    files = sorted({p for g in globs for p in REPO.glob(g) if p.is_file() and "__pycache__" not in p.parts})
-    if not files:
-        raise FileNotFoundError(f"inputs {list(globs)} match no file")
-    h = hashlib.sha256()
-    for p in files:
-        h.update(str(p.relative_to(REPO)).encode() + b"\0" + p.read_bytes() + b"\0")
-    return h.hexdigest()[:12]
+# ------------------------------------------------------------------ what a block's figures depend on
+#: files named in a benchmark's code that it compiles or links (C, headers, linker scripts)
+_NATIVE_SUFFIXES = (".c", ".h", ".cpp", ".ino", ".ld")
+#: the writer of the blocks: importing it is not what a benchmark measures
+_NOT_MEASURED = {"docblocks"}
+_INCLUDE_RE = re.compile(r'^\s*#\s*include\s*"([^"]+)"', re.M)
+
+
+_MEMO: dict = {}
+
+
+def _memo(kind: str, path: Path, fn):
+    """``fn(path)``, computed once per file version (path, size, mtime)."""
+    st = path.stat()
+    key = (kind, path, st.st_size, st.st_mtime_ns)
+    if key not in _MEMO:
+        _MEMO[key] = fn(path)
+    return _MEMO[key]
+
+
+def _parse(path: Path):
+    return _memo("ast", path, lambda p: ast.parse(p.read_text()))
+
+
+def _literals(path: Path) -> frozenset[str]:
+    """The string constants of a Python file."""
+    return _memo("literals", path, lambda p: frozenset(
+        n.value for n in ast.walk(_parse(p)) if isinstance(n, ast.Constant) and isinstance(n.value, str)))
+
+
+def _package_dirs(repo: Path) -> dict[str, Path]:
+    """``kafsim`` package -> folder, from pyproject.toml's setuptools ``package-dir`` (the layout of
+    the installed namespace)."""
+    import tomllib
+    config = tomllib.loads((repo / "pyproject.toml").read_text())
+    return {k: repo / v for k, v in config["tool"]["setuptools"]["package-dir"].items()}
+
+
+def _module_file(name: str, dirs: dict[str, Path]) -> Path | None:
+    """The file of module ``name`` (``kafsim.x.y``) in the source tree, or None."""
+    for prefix in sorted(dirs, key=len, reverse=True):
+        if name == prefix or name.startswith(prefix + "."):
+            base = dirs[prefix].joinpath(*name[len(prefix):].lstrip(".").split(".")) if name != prefix else dirs[prefix]
+            for cand in (base.with_suffix(".py") if name != prefix else None, base / "__init__.py"):
+                if cand is not None and cand.is_file():
+                    return cand
+            return None
+    return None
+
+
+def _module_name(path: Path, dirs: dict[str, Path]) -> str | None:
+    for prefix, d in sorted(dirs.items(), key=lambda kv: len(str(kv[1])), reverse=True):
+        try:
+            rel = path.relative_to(d)
+        except ValueError:
+            continue
+        parts = list(rel.with_suffix("").parts)
+        if parts[-1] == "__init__":
+            parts.pop()
+        return ".".join([prefix, *parts])
+    return None
+
+
+def _imported_modules(tree, path: Path, dirs: dict[str, Path]) -> set[str]:
+    """Every module an AST imports, lazy imports inside functions included; ``from a import b``
+    counts ``a`` and, where it is one, the submodule ``a.b``; relative imports are resolved."""
+    own = _module_name(path, dirs)
+    out = set()
+    for node in ast.walk(tree):
+        if isinstance(node, ast.Import):
+            out.update(a.name for a in node.names)
+        elif isinstance(node, ast.ImportFrom):
+            base = node.module or ""
+            if node.level:
+                if own is None:
+                    continue
+                pkg = own if path.name == "__init__.py" else own.rpartition(".")[0]
+                for _ in range(node.level - 1):
+                    pkg = pkg.rpartition(".")[0]
+                base = f"{pkg}.{base}" if base else pkg
+            out.add(base)
+            out.update(f"{base}.{a.name}" for a in node.names)
+    return out
+
+
+def _python_closure(entries: list[Path], repo: Path) -> set[Path]:
+    """The Python files ``entries`` run: the kafsim modules they import (transitively, with their
+    packages' ``__init__``) and the benchmark-local modules beside them."""
+    dirs = _package_dirs(repo)
+    seen, todo = set(), list(entries)
+    while todo:
+        f = todo.pop()
+        if f in seen:
+            continue
+        seen.add(f)
+        for name in _memo("imports", f, lambda p: _imported_modules(_parse(p), p, dirs)):
+            if name.split(".")[0] == "kafsim":
+                parts = name.split(".")
+                cands = [_module_file(".".join(parts[:i]), dirs) for i in range(1, len(parts) + 1)]
+            elif "." not in name and name not in _NOT_MEASURED and (f.parent / f"{name}.py").is_file():
+                cands = [f.parent / f"{name}.py"]
+            else:
+                continue
+            todo.extend(c for c in cands if c is not None and c not in seen)
+    return seen
+
+
+def _strip_docstrings(tree):
+    for node in ast.walk(tree):
+        body = getattr(node, "body", None)
+        if (isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and body
+                and isinstance(body[0], ast.Expr) and isinstance(body[0].value, ast.Constant)
+                and isinstance(body[0].value.value, str)):
+            node.body = body[1:] or [ast.Pass()]
+    return tree
+
+
+class _DropImports(ast.NodeTransformer):
+    """Import statements name where code lives, not what it does: a module moved or renamed
+    changes them and nothing else (the imported code itself is in the closure)."""
+
+    def visit_Import(self, node):
+        return ast.Pass()
+
+    visit_ImportFrom = visit_Import
+
+
+def _normal_python(path: Path) -> bytes:
+    """What a Python file does: its AST without docstrings, comments, layout and import paths."""
+    tree = _DropImports().visit(_strip_docstrings(ast.parse(path.read_text())))   # a fresh tree: edited in place
+    return ast.dump(tree, include_attributes=False).encode()
+
+
+def _normal_c(text: str) -> bytes:
+    """C without comments and with whitespace runs collapsed (string and char literals kept)."""
+    out, i, n = [], 0, len(text)
+    while i < n:
+        c = text[i]
+        if text.startswith("/*", i):
+            j = text.find("*/", i + 2)
+            i = n if j < 0 else j + 2
+            out.append(" ")
+        elif text.startswith("//", i):
+            j = text.find("\n", i)
+            i = n if j < 0 else j
+        elif c in "\"'":
+            j = i + 1
+            while j < n and text[j] != c:
+                j += 2 if text[j] == "\\" else 1
+            out.append(text[i:j + 1])
+            i = j + 1
+        else:
+            out.append(c)
+            i += 1
+    return re.sub(r"\s+", " ", "".join(out)).strip().encode()
+
+
+def _normal_data(path: Path) -> bytes:
+    if path.suffix == ".toml":
+        import json
+        import tomllib
+        return json.dumps(tomllib.loads(path.read_text()), sort_keys=True).encode()
+    if path.suffix in _NATIVE_SUFFIXES:
+        return _normal_c(path.read_text())
+    return path.read_bytes()
+
+
+def _native_closure(python_files: set[Path], repo: Path) -> set[Path]:
+    """The C sources, headers and linker scripts named by string literals in ``python_files``
+    (found by file name in the package folders), with the headers they ``#include``."""
+    by_name: dict[str, list[Path]] = {}
+    for d in set(_package_dirs(repo).values()):
+        for p in d.rglob("*"):
+            if p.suffix in _NATIVE_SUFFIXES and p.is_file() and "__pycache__" not in p.parts:
+                by_name.setdefault(p.name, []).append(p)
+    names = set()
+    for f in python_files:
+        names.update(Path(s).name for s in _literals(f) if s.endswith(_NATIVE_SUFFIXES))
+    seen, todo = set(), [p for n in names for p in by_name.get(n, [])]
+    while todo:
+        p = todo.pop()
+        if p in seen:
+            continue
+        seen.add(p)
+        todo.extend(q for inc in _INCLUDE_RE.findall(p.read_text()) for q in by_name.get(Path(inc).name, []))
+    return seen
+
+
+def _presets_named(python_files: set[Path], repo: Path) -> set[Path]:
+    """Scenario presets a benchmark names (``"paper-sim"``, ``"scenarios/x.toml"``) in its own code."""
+    out = set()
+    for f in python_files:
+        if f.parent != repo / "benchmarks":
+            continue
+        for s in _literals(f):
+            if len(s) < 80 and "/" not in s.removeprefix("scenarios/"):
+                p = repo / "scenarios" / (Path(s).stem + ".toml")
+                if p.is_file():
+                    out.add(p)
+    return out
+
+
+def input_files(inputs, repo: Path = REPO) -> dict[str, set[Path]]:
+    """What a block's figures depend on, by kind: ``python`` (the entry scripts of ``inputs`` and
+    every module they import), ``native`` (the C they compile), ``data`` (presets they name, and
+    the other files of ``inputs``)."""
+    matched = sorted({p for g in inputs for p in repo.glob(g) if p.is_file() and "__pycache__" not in p.parts})
+    if not matched:
+        raise FileNotFoundError(f"inputs {list(inputs)} match no file")
+    python = _python_closure([p for p in matched if p.suffix == ".py"], repo)
+    data = {p for p in matched if p.suffix != ".py"} | _presets_named(python, repo)
+    return {"python": python, "native": _native_closure(python, repo) | {p for p in data if p.suffix in _NATIVE_SUFFIXES},
+            "data": {p for p in data if p.suffix not in _NATIVE_SUFFIXES}}
+
+
+def inputs_digest(inputs, repo: Path = REPO) -> str:
+    """sha256 (first 12 hex digits) of what a block's figures depend on (:func:`input_files`).
+
+    Each file counts by what it does, not how it is written or where it lives: Python as its AST
+    without docstrings, comments and import paths; C without comments and layout; TOML as its
+    data. The digest is over the sorted per-file digests, without paths. So moving, renaming or
+    commenting a module leaves a block current, and a changed statement or constant -- in the
+    benchmark, any module it imports, or the C it compiles -- makes it stale."""
+    files = input_files(inputs, repo)
+    def sha(kind, fn):
+        return lambda p: _memo(kind, p, lambda q: hashlib.sha256(fn(q)).hexdigest())
+    digests = sorted(map(sha("py", _normal_python), files["python"]))
+    digests += sorted(map(sha("data", _normal_data), files["native"] | files["data"]))
+    return hashlib.sha256("\n".join(digests).encode()).hexdigest()[:12]
 
 
 def _proc_stat_cpu() -> list[int] | None:
@@ -207,6 +418,39 @@ def steal_ms() -> float | None:
     ratio and not the other, and no process on the machine shows it in the load average."""
     v = _proc_stat_cpu()
     return None if v is None else v[7] * 1000.0 / os.sysconf("SC_CLK_TCK")
+
+
+class HostSteal:
+    """The CPU time the host takes from this virtual machine between :meth:`start` and :meth:`stop`
+    (:func:`steal_ms`): ``.ms``, None where the kernel does not report it. Also a context manager::
+
+        with HostSteal() as steal:
+            measure()
+        print(steal.sentence("while these runs were measured"))
+    """
+
+    def __init__(self):
+        self.ms: float | None = None
+        self._t0: float | None = None
+
+    def start(self) -> "HostSteal":
+        self._t0 = steal_ms()
+        return self
+
+    def stop(self) -> float | None:
+        t1 = steal_ms()
+        self.ms = None if self._t0 is None or t1 is None else t1 - self._t0
+        return self.ms
+
+    __enter__ = start
+
+    def __exit__(self, *exc) -> bool:
+        self.stop()
+        return False
+
+    def sentence(self, when: str) -> str:
+        """"The host took N ms of CPU time from this virtual machine <when> (steal, /proc/stat)." """
+        return f"The host took {self.ms:.0f} ms of CPU time from this virtual machine {when} (steal, /proc/stat)."
 
 
 def header_fields(body: str) -> dict | None:

@@ -40,7 +40,8 @@ INPUT_COLUMNS = [f"encoder_count_{j}" for j in ("theta", "phi", "alpha", "psi")]
 def fmu_session(name: str = "paper-sim", subject: int = 2, duration_s: float | None = None):
     """(scenario, result, controller parameters, inputs n x 7) of an FMU session."""
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import controller_parameters, run_session
+    from kafsim.orchestrator.session import controller_parameters
+    from kafsim.sessions import run_session
     sc = load_scenario(name).with_overrides(subject=subject)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -52,7 +53,7 @@ def fmu_session(name: str = "paper-sim", subject: int = 2, duration_s: float | N
 def host_outputs(params: dict, inputs) -> np.ndarray:
     """The PC build of the core (ctypes) stepped with ``inputs``: its outputs as pil.OUTPUT_DTYPE."""
     from kafsim.hw_bridge import pil
-    from kafsim.hw_bridge.firmware.core_binding import ControllerCore
+    from kafsim.fmus.controller.core_binding import ControllerCore
     core = ControllerCore(params)
     out = np.zeros(len(inputs), dtype=pil.OUTPUT_DTYPE)
     lib, state, cin, cout = core._lib, core._state, core._in, core._out
@@ -188,7 +189,7 @@ def main(argv=None) -> int:
     print(instruction_table(rows))
 
     # closed loop through the pty
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")

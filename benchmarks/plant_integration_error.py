@@ -49,7 +49,7 @@ STEPS = (1e-4, 1e-3, 1e-2, 0.064, 0.1, 1.0)
 
 def default_session(plant: dict | None = None):
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     sc = load_scenario("paper-sim")
     if plant:
         sc = sc.with_overrides(plant={**sc.plant, **plant})

@@ -49,7 +49,8 @@ def _bounds():
 def _summary(name_or_text: str, subject: int | None = None, quantised: bool = True) -> dict:
     """The run summary of a preset (or of scenario TOML text), as ``kafsim run --summary-json``."""
     from kafsim.orchestrator.scenario import load_scenario, parse_scenario
-    from kafsim.orchestrator.session import run_session, summarise
+    from kafsim.orchestrator.session import summarise
+    from kafsim.sessions import run_session
     from kafsim.orchestrator.transforms import QuantisationConfig
     sc = parse_scenario(name_or_text, "scan") if "\n" in name_or_text else load_scenario(name_or_text)
     if subject is not None:
@@ -66,7 +67,7 @@ def _summary(name_or_text: str, subject: int | None = None, quantised: bool = Tr
 
 @functools.lru_cache(maxsize=None)
 def _peak_torques(subject: int) -> dict:
-    from kafsim.orchestrator.commands.torques import compute_torques
+    from kafsim.cli.commands.torques import compute_torques
     _, _, T = compute_torques(subject)
     return {k: float(np.abs(T[:, i]).max()) for i, k in enumerate(("T_theta", "T_phi", "T_alpha", "T_psi"))}
 

@@ -45,7 +45,7 @@ WINDOW = (1920, 1080)
 
 def viewer_environment() -> tuple[dict | None, str]:
     """(environment for a headless viewer, "") or (None, the reason it cannot run here)."""
-    from kafsim.orchestrator.commands.view import rerun_executable
+    from kafsim.cli.commands.view import rerun_executable
     try:
         rerun_executable()
     except Exception as exc:  # noqa: BLE001 - any reason is a reason to skip
@@ -70,7 +70,7 @@ class HeadlessViewer:
     """``rerun --headless FILE`` on a free port, driven through ViewerClient."""
 
     def __init__(self, rrd: Path, env: dict, timeout_s: float = 120.0):
-        from kafsim.orchestrator.commands.view import rerun_executable
+        from kafsim.cli.commands.view import rerun_executable
         from rerun.experimental import ViewerClient
         self.port = _free_port()
         self.log = tempfile.NamedTemporaryFile("w+", suffix=".log", delete=False)
@@ -177,7 +177,7 @@ SHOTS = {
 def _record(work: Path, name: str, scenario: str, opts: list[str]) -> Path:
     path = work / f"{name}.mcap"
     if not path.exists():
-        proc = subprocess.run([sys.executable, "-m", "kafsim.orchestrator.cli", "run", scenario, *opts,
+        proc = subprocess.run([sys.executable, "-m", "kafsim.cli", "run", scenario, *opts,
                                "--record", str(path), "--quiet"], capture_output=True, text=True)
         if proc.returncode not in (0, 3):
             raise RuntimeError(f"kafsim run {scenario} failed: {proc.stderr}")

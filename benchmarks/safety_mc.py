@@ -106,7 +106,7 @@ def corner_scenario(which: str) -> Path:
     """paper-sim, 3 cycles, with every motor, the supply and the driver at the weakest or the
     strongest corner of the tolerance box (R, its warm-up, Kt, friction; not a draw the uniform
     Monte Carlo makes), for subjects 1-3 and both gain sets."""
-    from kafsim.hw_bridge.firmware.tolerance_model import monte_carlo_block
+    from kafsim.fmus.controller.tolerance_model import monte_carlo_block
     mc = monte_carlo_block()
     hi_r, hi_kt, hi_friction = {"weakest": (1, 0, 1), "strongest": (0, 1, 0)}[which]
     plant = {"supply_voltage": mc["plant.supply_voltage"]["uniform"][hi_kt],
@@ -250,13 +250,13 @@ def corner_table(rows_by_corner: dict) -> str:
 # ----------------------------------------------------------------------------- exact doc blocks
 def tolerance_doc() -> str:
     """The tolerance model's table (docs/safety.md, exact block)."""
-    from kafsim.hw_bridge.firmware.tolerance_model import doc_table
+    from kafsim.fmus.controller.tolerance_model import doc_table
     return doc_table()
 
 
 def bounds_doc() -> str:
     """The motor-model check's coefficients and their worst errors, from the C core (exact block)."""
-    from kafsim.hw_bridge.firmware.core_binding import ControllerCore
+    from kafsim.fmus.controller.core_binding import ControllerCore
     core = ControllerCore()
     p = core.params
     lines = ["| motor | cd (rad/s per unit duty) | bd | bd/cd | ci (rad/s per A) | bi | bi/ci | cdi (rad/s per A of change) "

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError, check_range
+from kafsim.errors import InputError, check_range
 
 __all__ = [
     "DEFAULT_AXES", "HEIGHT_RANGE_M", "DEFAULT_HEIGHT_M", "N_TARGETS", "MARKERS",

@@ -14,7 +14,7 @@ import numpy as np
 from kafsim.design.ankle_foot import DEFAULT_AXES, DEFAULT_HEIGHT_M, FootMotion, sole_points, target_trajectories
 from kafsim.design.differential_evolution import Callback, DEResult, DESettings, paper_de, scipy_de
 from kafsim.design.robot_axis import AxisProblem, N_POINTS, marker_error, pack, robot_points
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["SOLVERS", "AXIS_PRESETS", "AxisResult", "anatomical_problem", "planted_problem",
            "planted_angles", "solve"]

@@ -33,7 +33,7 @@ from typing import Callable
 import numpy as np
 from scipy.optimize import differential_evolution as _scipy_de
 
-from kafsim.orchestrator.errors import check_int, check_range
+from kafsim.errors import check_int, check_range
 
 __all__ = ["DESettings", "DEResult", "paper_de", "scipy_de", "uniform_population"]
 

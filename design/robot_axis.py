@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = [
     "N_POINTS", "N_VARIABLES", "PHI_RANGE", "ALPHA_RANGE", "PSI_RANGE", "L_RANGE_M",

@@ -1,6 +1,6 @@
 """The board's PI controller, ported to Python: a starting point for prototyping a control law.
 
-A line-by-line port of the controller core hw_bridge/firmware/core/kaf_ctrl.c (Alipour et al.,
+A line-by-line port of the controller core fmus/controller/core/kaf_ctrl.c (Alipour et al.,
 sec. 4.2, Figure 10): sensor decoding, the start-up calibration of the current sensors' zeros
 (PWM 0 for cal_time, docs/controller.md), the CPM / sine reference generator (eqs. 17, 18), the 1.6 Hz
 current filter and torque estimate (sec. 5.1), the robot-ROM, session-ROM, tracking, encoder-jump and

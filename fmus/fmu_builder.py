@@ -12,7 +12,7 @@ plus its C sources. From that single table the builder generates
   dependencies, initial unknowns) and ``<SourceFiles>``;
 
 and :func:`build_fmu` zips them with all C sources, the FMI 2.0 headers and a linux64 binary
-compiled with the flags of :mod:`kafsim.fmus.native` (``-lm`` linked explicitly, no libpython).
+compiled with the flags of :mod:`kafsim.native` (``-lm`` linked explicitly, no libpython).
 
 Value references
 ----------------
@@ -48,8 +48,8 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from kafsim.fmus.native import CFLAGS, NativeBuildError, _compiler
-from kafsim.orchestrator.errors import InputError, check_finite
+from kafsim.native import CFLAGS, NativeBuildError, _compiler
+from kafsim.errors import InputError, check_finite
 
 __all__ = [
     "Variable", "Experiment", "FmuSpec", "FmuSpecError", "FmuBuildWarning", "NativeBuildError",
@@ -82,7 +82,7 @@ def fmi2_header_dir() -> Path:
     return d
 
 
-#: flags added to :data:`kafsim.fmus.native.CFLAGS` for FMU binaries: only the fmi2* functions are
+#: flags added to :data:`kafsim.native.CFLAGS` for FMU binaries: only the fmi2* functions are
 #: exported (two FMUs in one process never share model symbols); unresolved symbols are link
 #: errors, so a missing ``-lm`` shows at build time and not in a C host.
 LINK_FLAGS = ("-fvisibility=hidden", "-shared", "-Wl,--no-undefined")

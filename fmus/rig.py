@@ -13,7 +13,7 @@ import hashlib
 from pathlib import Path
 from xml.sax.saxutils import quoteattr
 
-from kafsim.fmus.native import CACHE_DIR
+from kafsim.native import CACHE_DIR
 
 __all__ = ["DEFAULT_OUT", "COMPONENTS", "CONNECTIONS", "OMS_NAMESPACE", "specs", "build_all", "ssd_xml", "write_ssp"]
 

@@ -13,12 +13,12 @@ import ctypes
 import functools
 from pathlib import Path
 
-from kafsim.fmus.native import NativeBuildError, load_library
+from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, BOARD_SOURCES
+from kafsim.native import NativeBuildError, load_library
 
 __all__ = ["LINK_DIR", "OK", "BOARD_ERROR", "NO_REPLY", "LOST", "KafLinkIO", "Link", "library"]
 
 LINK_DIR = Path(__file__).resolve().parent / "link"
-CORE_DIR = Path(__file__).resolve().parent / "firmware" / "core"
 OK, BOARD_ERROR, NO_REPLY, LOST = 0, 1, 2, 3
 MAX_PAYLOAD = 248
 MAX_EVENTS = 64
@@ -42,8 +42,8 @@ class KafLinkIO(ctypes.Structure):
 
 @functools.lru_cache(maxsize=None)
 def library() -> ctypes.CDLL:
-    lib = load_library("kaf_link", [LINK_DIR / "kaf_link.c", CORE_DIR / "kaf_proto.c", CORE_DIR / "kaf_ctrl.c"],
-                       [LINK_DIR, CORE_DIR])
+    lib = load_library("kaf_link", [LINK_DIR / "kaf_link.c", *BOARD_SOURCES],
+                       [LINK_DIR, *BOARD_INCLUDE_DIRS])
     c = ctypes
     for name, args, res in (
             ("kaf_link_sizeof", [], c.c_uint32), ("kaf_link_io_sizeof", [], c.c_uint32),

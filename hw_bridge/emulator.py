@@ -2,8 +2,8 @@
 
 :func:`build_emulator` compiles ``firmware/host/kaf_emulator.c`` with ``core/kaf_proto.c`` and
 ``core/kaf_ctrl.c`` (the very sources of the Due sketch) once, cached by content hash like
-:mod:`kafsim.fmus.native`, with the same flags as the ctypes build of the core, so the emulator and
-:class:`~kafsim.hw_bridge.firmware.core_binding.ControllerCore` compute bit-identical outputs.
+:mod:`kafsim.native`, with the same flags as the ctypes build of the core, so the emulator and
+:class:`~kafsim.fmus.controller.core_binding.ControllerCore` compute bit-identical outputs.
 :func:`start_emulator` runs it and returns an :class:`Emulator` whose ``port`` is the pty path
 to give to :class:`~kafsim.hw_bridge.serial_slave.SerialControllerSlave` (or to pyserial).
 
@@ -27,16 +27,15 @@ import threading
 import time
 from pathlib import Path
 
-from kafsim.fmus.native import CACHE_DIR, CFLAGS, NativeBuildError, _compiler
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, BOARD_SOURCES, FIRMWARE_DIR, board_headers
+from kafsim.native import CACHE_DIR, CFLAGS, NativeBuildError, _compiler
+from kafsim.errors import KafsimError
 
-__all__ = ["HOST_DIR", "CORE_DIR", "SOURCES", "EmulatorError", "build_emulator", "Emulator",
+__all__ = ["HOST_DIR", "SOURCES", "EmulatorError", "build_emulator", "Emulator",
            "start_emulator"]
 
-FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
 HOST_DIR = FIRMWARE_DIR / "host"
-CORE_DIR = FIRMWARE_DIR / "core"
-SOURCES = [HOST_DIR / "kaf_emulator.c", CORE_DIR / "kaf_proto.c", CORE_DIR / "kaf_ctrl.c"]
+SOURCES = [HOST_DIR / "kaf_emulator.c", *BOARD_SOURCES]
 
 
 class EmulatorError(KafsimError):
@@ -46,9 +45,9 @@ class EmulatorError(KafsimError):
 def build_emulator(out_dir: Path | None = None) -> Path:
     """Compile the emulator (if its sources changed) and return the executable's path."""
     out_dir = Path(out_dir or CACHE_DIR / "native")
-    flags = [f for f in CFLAGS if f != "-fPIC"] + [f"-I{CORE_DIR}"]
+    flags = [f for f in CFLAGS if f != "-fPIC"] + [f"-I{d}" for d in BOARD_INCLUDE_DIRS]
     h = hashlib.sha256(" ".join(flags).encode())
-    for p in SOURCES + sorted(CORE_DIR.glob("*.h")):
+    for p in SOURCES + board_headers():
         h.update(p.name.encode())
         h.update(p.read_bytes())
     exe = out_dir / f"kaf_emulator-{h.hexdigest()[:16]}"

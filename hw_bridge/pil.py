@@ -1,6 +1,6 @@
 """Processor in the loop: the board firmware on the Arduino Due's CPU (a Cortex-M3) in QEMU.
 
-The controller core and the board's protocol (``firmware/core/``) are compiled unchanged for the
+The controller core and the board's protocol (``kafsim/fmus/controller/core/`` and ``firmware/proto/``) are compiled unchanged for the
 Cortex-M3 (``-mcpu=cortex-m3 -mthumb``, soft-float: the Due's SAM3X8E has no FPU; newlib's libm)
 with the small board-support layer of ``firmware/qemu/`` and run in QEMU's ``mps2-an385``
 machine (Debian packages ``gcc-arm-none-eabi``, ``libnewlib-arm-none-eabi``, ``qemu-system-arm``).
@@ -43,15 +43,14 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.fmus.native import CACHE_DIR
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, BOARD_SOURCES, FIRMWARE_DIR, board_headers
+from kafsim.native import CACHE_DIR
+from kafsim.errors import KafsimError
 
 __all__ = ["ARM_CC", "QEMU", "MACHINE", "ICOUNT_SHIFT", "OPT", "CFLAGS", "PilError", "missing_tools",
            "toolchain", "FirmwareBuild", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
            "session_frames", "ReplayResult", "replay", "OUTPUT_DTYPE"]
 
-FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
-CORE_DIR = FIRMWARE_DIR / "core"
 QEMU_DIR = FIRMWARE_DIR / "qemu"
 
 ARM_CC = "arm-none-eabi-gcc"
@@ -69,8 +68,7 @@ LDSCRIPT = QEMU_DIR / "mps2_an385.ld"
 #: the two programs: the board on UART0, and the replay from a host file
 PROGRAMS = {"board": "kaf_pil.c", "replay": "kaf_pil_replay.c"}
 M3_DIR = FIRMWARE_DIR / "m3"
-SOURCES = [QEMU_DIR / "startup.c", QEMU_DIR / "kaf_pil_bsp.c", M3_DIR / "kaf_ddiv.c", CORE_DIR / "kaf_proto.c",
-           CORE_DIR / "kaf_ctrl.c"]
+SOURCES = [QEMU_DIR / "startup.c", QEMU_DIR / "kaf_pil_bsp.c", M3_DIR / "kaf_ddiv.c", *BOARD_SOURCES]
 #: link flags shared with the Due build (firmware/due/Makefile): the counted controller step, and
 #: the faster correctly rounded division of m3/kaf_ddiv.c in place of libgcc's
 WRAP = ("-Wl,--wrap=kaf_ctrl_step", "-Wl,--wrap=__aeabi_ddiv")
@@ -140,10 +138,10 @@ def build_firmware(program: str = "board", opt: str = OPT, out_dir: Path | None 
     if program not in PROGRAMS:
         raise PilError(f"program {program!r}: one of {', '.join(PROGRAMS)}")
     sources = SOURCES + [QEMU_DIR / PROGRAMS[program]]
-    flags = [*CFLAGS, opt, f"-I{CORE_DIR}", f"-I{QEMU_DIR}"]
+    flags = [*CFLAGS, opt, *(f"-I{d}" for d in BOARD_INCLUDE_DIRS), f"-I{QEMU_DIR}"]
     ldflags = ["-nostartfiles", "--specs=nano.specs", f"-T{LDSCRIPT}", "-Wl,--gc-sections", *WRAP]
     h = hashlib.sha256(" ".join([*flags, *ldflags, toolchain()["cc"]]).encode())
-    for p in sources + [LDSCRIPT] + sorted(CORE_DIR.glob("*.h")) + sorted(QEMU_DIR.glob("*.h")):
+    for p in sources + [LDSCRIPT] + board_headers() + sorted(QEMU_DIR.glob("*.h")):
         h.update(p.name.encode() + b"\0" + p.read_bytes())
     out = Path(out_dir or CACHE_DIR / "pil") / f"{program}{opt}-{h.hexdigest()[:16]}"
     build = FirmwareBuild(program, out / "kaf_pil.elf", out / "kaf_pil.map", out, opt)
@@ -367,8 +365,8 @@ def session_frames(params: dict, inputs, first_tick: int = 0) -> list[bytes]:
     controller ``params`` (overrides of the defaults) and per-tick ``inputs`` (n x 7: the 4
     encoder counts, the 3 ADC codes): HELLO, CONFIG (the whole set), START, SENSORS, STOP."""
     from . import protocol as P
-    from .firmware.controller_params import DEFAULTS
-    from .firmware.core_binding import _coerce
+    from kafsim.fmus.controller.params import DEFAULTS
+    from kafsim.fmus.controller.core_binding import _coerce
     values = dict(DEFAULTS)
     values.update({k: _coerce(k, v) for k, v in params.items()})
     msgs = [P.Hello(0, P.layout_hash())]
@@ -384,7 +382,7 @@ def session_frames(params: dict, inputs, first_tick: int = 0) -> list[bytes]:
 
 
 def _output_dtype() -> np.dtype:
-    from .firmware.core_binding import KafCtrlOutputs
+    from kafsim.fmus.controller.core_binding import KafCtrlOutputs
     names, formats, offsets = [], [], []
     for name, ctype in KafCtrlOutputs._fields_:
         f = getattr(KafCtrlOutputs, name)

@@ -1,6 +1,6 @@
 """The PC <-> board protocol as pure functions: framing, CRC, COBS, messages. No I/O.
 
-Specified byte by byte in ``docs/protocol.md``; the board side is ``firmware/core/kaf_proto.c``.
+Specified byte by byte in ``docs/protocol.md``; the board side is ``firmware/proto/kaf_proto.c``.
 In short:
 
 * frame on the wire: ``0x00 | COBS(payload | CRC-16) | 0x00``; the CRC is CRC-16/CCITT-FALSE
@@ -37,9 +37,9 @@ import struct
 from dataclasses import dataclass, field
 from typing import ClassVar, Sequence
 
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.errors import KafsimError
 
-from .firmware.controller_params import PARAMS, Param
+from kafsim.fmus.controller.params import PARAMS, Param
 
 __all__ = [
     "PROTOCOL_VERSION", "MAX_PAYLOAD", "MAX_BODY", "MAX_ENCODED", "MAX_FRAME", "CONFIG_MAX_ENTRIES",

@@ -12,7 +12,7 @@ from __future__ import annotations
 import sys
 
 from . import protocol as P
-from .firmware.controller_params import PARAMS
+from kafsim.fmus.controller.params import PARAMS
 
 __all__ = ["params_table", "layout_block", "main"]
 

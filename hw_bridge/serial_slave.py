@@ -35,13 +35,13 @@ from __future__ import annotations
 import dataclasses
 from typing import Sequence
 
-from kafsim.orchestrator.errors import InputError, check_int, check_range
+from kafsim.errors import InputError, check_int, check_range
 from kafsim.orchestrator.slave import SlaveError, VariableInfo
 
 from . import board_link as L
 from . import protocol as P
-from .firmware.controller_params import DEFAULTS, PARAMS
-from .firmware.core_binding import _coerce
+from kafsim.fmus.controller.params import DEFAULTS, PARAMS
+from kafsim.fmus.controller.core_binding import _coerce
 from .transport import SerialTransport, TransportError
 
 __all__ = ["INPUTS", "OUTPUTS", "SerialControllerSlave", "BoardError", "query_hello"]

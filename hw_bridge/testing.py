@@ -28,9 +28,10 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.fmus.native import load_library
+from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, BOARD_SOURCES, FIRMWARE_DIR
+from kafsim.native import load_library
 
-from .firmware.controller_params import DEFAULTS, MOTORS
+from kafsim.fmus.controller.params import DEFAULTS, MOTORS
 
 __all__ = ["DcMotorPlant", "CorruptingRelay", "RelayStats", "run_closed_loop", "proto_library",
            "CFrameDecoder", "c_cobs_encode", "c_cobs_decode", "SketchStub", "sketch_stub_library",
@@ -236,15 +237,13 @@ def run_closed_loop(step, plant: DcMotorPlant, n: int, dt: float | None = None) 
 
 # =============================================================================================
 # ctypes access to the C side, for tests: the protocol library and the Due sketch on the stub HAL
-FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
-CORE_DIR = FIRMWARE_DIR / "core"
 DUE_DIR = FIRMWARE_DIR / "due"
 
 
 @functools.lru_cache(maxsize=None)
 def proto_library() -> ctypes.CDLL:
-    """``core/kaf_proto.c`` (+ the core) as a shared library, with argtypes set."""
-    lib = load_library("kaf_proto", [CORE_DIR / "kaf_proto.c", CORE_DIR / "kaf_ctrl.c"], [CORE_DIR])
+    """``proto/kaf_proto.c`` (+ the controller core) as a shared library, with argtypes set."""
+    lib = load_library("kaf_proto", BOARD_SOURCES, BOARD_INCLUDE_DIRS)
     _proto_signatures(lib)
     return lib
 
@@ -371,7 +370,7 @@ class SketchStub:
 def sketch_stub_library() -> ctypes.CDLL:
     lib = load_library("kaf_sketch_stub",
                        [DUE_DIR / "kaf_sketch.c", DUE_DIR / "kaf_hal_stub.c",
-                        CORE_DIR / "kaf_proto.c", CORE_DIR / "kaf_ctrl.c"], [DUE_DIR, CORE_DIR])
+                        *BOARD_SOURCES], [DUE_DIR, *BOARD_INCLUDE_DIRS])
     c = ctypes
     for name, args, res in (
             ("kaf_sketch_setup", [], None), ("kaf_sketch_loop", [], None),

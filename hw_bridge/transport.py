@@ -9,7 +9,7 @@ file descriptor until a deadline, then takes everything that is there in one cal
 
 Failures are :class:`TransportError` (could not open) and :class:`LinkLost` (the port reported
 an error or a hang-up while open: USB cable pulled, emulator killed). Both are
-:class:`~kafsim.orchestrator.errors.KafsimError`.
+:class:`~kafsim.errors.KafsimError`.
 """
 
 from __future__ import annotations
@@ -19,7 +19,7 @@ import time
 
 import serial
 
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.errors import KafsimError
 
 __all__ = ["TransportError", "LinkLost", "SerialTransport", "LINGER_S"]
 

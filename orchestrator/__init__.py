@@ -1,1 +1,2 @@
-"""kafsim orchestrator: co-simulation master, quantisation stage, recording and the CLI."""
+"""kafsim orchestrator: the co-simulation master (slaves, system, algorithm, execution, observers,
+manipulators, transforms), scenarios and session summaries, and recording (docs/architecture.md)."""

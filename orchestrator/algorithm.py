@@ -29,7 +29,7 @@ import os
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.system import SystemStructure, split_name
 
 __all__ = ["ORDERS", "FixedStepAlgorithm"]

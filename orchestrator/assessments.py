@@ -40,7 +40,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["Assessment", "MetricBound", "OutcomeIs", "EventAfterFault", "BaselineTube", "Verdict", "BaselineData",
            "parse_expectations", "numeric_summary_paths", "summary_value", "fmt_number", "tube",
@@ -382,7 +382,7 @@ def write_baseline(path: Path, t_ns: np.ndarray, rows: np.ndarray, signals: list
 
 
 def _write_baseline_file(path, t_ns, rows, idx, by_topic, topics, signals, metadata, k, max_bytes):
-    from kafsim.orchestrator.output import atomic_path
+    from kafsim.terminal import atomic_path
     from kafsim.orchestrator.recording import cdr
     from kafsim.orchestrator.recording.writer import McapWriter, message_record
     n = len(t_ns)

@@ -14,7 +14,7 @@ import shutil
 import tempfile
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.slave import SlaveError, VariableInfo
 
 __all__ = ["FmuSlave"]

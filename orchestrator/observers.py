@@ -36,7 +36,7 @@ from kafsim.orchestrator.recording.session import RECORD_COLUMNS  # noqa: E402  
 if list(COLUMN_SOURCES) != list(RECORD_COLUMNS):  # pragma: no cover - a programming error
     raise ImportError("observers.COLUMN_SOURCES does not follow recording.RECORD_COLUMNS")
 
-from kafsim.hw_bridge.firmware.core_binding import STATUS  # noqa: E402  (the bit layout of kaf_ctrl.h)
+from kafsim.fmus.controller.core_binding import STATUS  # noqa: E402  (the bit layout of kaf_ctrl.h)
 
 #: how a trip cause reads in an event, by the core's status-bit name
 TRIP_WORDS = {"TRIP_ROBOT_ROM": "robot ROM limit", "TRIP_SESSION_ROM": "session ROM limit",

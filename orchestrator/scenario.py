@@ -25,11 +25,12 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.manipulators import FAULT_KINDS, Fault
 from kafsim.orchestrator.transforms import QuantisationConfig
 
-__all__ = ["SCENARIO_DIR", "Scenario", "load_scenario", "parse_scenario", "preset_names"]
+__all__ = ["SCENARIO_DIR", "Scenario", "load_scenario", "parse_scenario", "preset_names", "CONTROLLER_KINDS",
+           "check_controller_kind"]
 
 #: the presets: package data of :mod:`kafsim.scenarios` (``scenarios/`` in the repository)
 SCENARIO_DIR = Path(importlib.resources.files("kafsim.scenarios"))
@@ -43,6 +44,17 @@ SUBJECT_KEYS = ("subject", "mass", "height")
 ENC_JOINTS = ("theta", "phi", "alpha", "psi")
 MOTOR_JOINTS = ("theta", "phi", "alpha")
 
+
+
+#: the controller backends a session can have in the loop (kafsim.sessions.backends makes them)
+CONTROLLER_KINDS = ("fmu", "emulator", "qemu", "serial:PORT[@BAUD]")
+
+
+def check_controller_kind(field: str, kind: str) -> str:
+    """``kind`` if it names a controller backend of :data:`CONTROLLER_KINDS`, else an InputError naming ``field``."""
+    if kind in CONTROLLER_KINDS[:-1] or (kind.startswith("serial:") and len(kind) > len("serial:")):
+        return kind
+    raise InputError(field, kind, ", ".join(CONTROLLER_KINDS[:-1]) + " or " + CONTROLLER_KINDS[-1])
 
 def preset_names() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
@@ -142,7 +154,7 @@ def _board_table():
 
 
 def _controller_table():
-    from kafsim.hw_bridge.firmware.controller_params import PARAMS
+    from kafsim.fmus.controller.params import PARAMS
     return {p.name: p for p in PARAMS}
 
 
@@ -189,11 +201,8 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
     if "order" in s:
         sc.order = _check_choice("scenario.order", _check_type("scenario.order", s["order"], "str"), ("firmware", "jacobi"))
     if "controller" in s:
-        kind = _check_type("scenario.controller", s["controller"], "str")
-        if kind not in ("fmu", "emulator", "qemu") and not (kind.startswith("serial:") and len(kind) > len("serial:")):
-            raise InputError("scenario.controller", kind,
-                             "fmu, emulator, qemu or serial:PORT[@BAUD] (as kafsim run --controller)")
-        sc.controller_kind = kind
+        sc.controller_kind = check_controller_kind("scenario.controller",
+                                                   _check_type("scenario.controller", s["controller"], "str"))
 
     subj = _table("subject", data.get("subject", {}))
     _no_unknown("subject", subj, {"preset", "mass", "height"})
@@ -218,7 +227,7 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
 
     ctrl = _table("controller", data.get("controller", {}))
     ctable = _controller_table()
-    from kafsim.hw_bridge.firmware.controller_params import PRESETS as GAIN_PRESETS
+    from kafsim.fmus.controller.params import PRESETS as GAIN_PRESETS
     for k, v in ctrl.items():
         p = f"controller.{k}"
         if k == "gains":

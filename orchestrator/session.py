@@ -1,6 +1,7 @@
 """A passive-assistance session: scenario -> system -> execution -> summary.
 
-One function, :func:`run_session`, serves the CLI, the tests and the benchmarks.
+One function, :func:`execute_session`, runs a session on the master; :func:`kafsim.sessions.run_session`
+(the one the CLI, the tests and the benchmarks call) composes it from its parts first.
 """
 
 from __future__ import annotations
@@ -12,7 +13,7 @@ from pathlib import Path
 import numpy as np
 
 from kafsim.orchestrator.algorithm import FixedStepAlgorithm
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.execution import Execution, Observer
 from kafsim.orchestrator.manipulators import FaultInjector
 from kafsim.orchestrator.observers import MemoryLog, ProgressObserver, RowObserver, SessionMonitor
@@ -22,7 +23,7 @@ from kafsim.orchestrator.transforms import PwmToDuty, SensorSampling, controller
 
 __all__ = ["PAPER_RMS_BOUNDS_DEG", "motor_limited", "SessionResult", "build_system", "check_controller_fmu",
            "controller_parameters", "plant_parameters_for",
-           "session_length_s", "run_session", "summarise", "SUMMARY_KEYS", "OUTCOMES"]
+           "session_length_s", "execute_session", "summarise", "SUMMARY_KEYS", "OUTCOMES"]
 
 #: Figure 11 / sec. 4.2: "RMS of the tracking error for theta is less than 1.5 deg, while it is less
 #: than 0.6 deg for the other coordinates"
@@ -33,7 +34,7 @@ J3 = ("theta", "phi", "alpha")
 
 def controller_parameters(sc: Scenario) -> dict:
     """The controller's parameters: gain preset, scenario values, tick and board resolution."""
-    from kafsim.hw_bridge.firmware.controller_params import PRESETS
+    from kafsim.fmus.controller.params import PRESETS
     p = dict(PRESETS[sc.gains])
     p.update(sc.controller)
     p["tick_s"] = sc.tick_us * 1e-6
@@ -58,7 +59,7 @@ def plant_parameters_for(sc: Scenario) -> dict:
 
 def session_length_s(ctrl: dict) -> float:
     """Upper bound of the session's length from the controller's protocol (approach included)."""
-    from kafsim.hw_bridge.firmware.controller_params import DEFAULTS
+    from kafsim.fmus.controller.params import DEFAULTS
     c = {**DEFAULTS, **ctrl}
     if int(c["mode"]) == 1:
         body = c["n_cycles"] * c["sine_period"]
@@ -90,23 +91,21 @@ def check_controller_fmu(path) -> Path:
     return p
 
 
-def build_system(sc: Scenario, fmu_dir: Path, controller: str = "fmu",
-                 controller_fmu: Path | None = None, realtime: bool = False) -> tuple[SystemStructure, list[str]]:
-    """Plant + controller + the board's quantisation stage on the connections. ``controller_fmu``:
-    an FMU with KafController's interface in the controller's place; ``realtime``: a serial board is
-    told to count late ticks (START PACED); the session paces itself."""
+def build_system(sc: Scenario, fmu_dir: Path, controller_slave=None,
+                 controller_fmu: Path | None = None) -> tuple[SystemStructure, list[str]]:
+    """Plant + controller + the board's quantisation stage on the connections.
+
+    ``controller_slave``: a :class:`~kafsim.orchestrator.slave.Slave` with KafController's interface
+    (a board over a serial link, made by :mod:`kafsim.sessions.backends`); None: the controller FMU,
+    ``controller_fmu`` (an FMU with KafController's interface) or ``fmu_dir/KafController.fmu``."""
     from kafsim.fmus.board_io.model import BoardIO
     from kafsim.orchestrator.fmu_slave import FmuSlave
     system = SystemStructure()
     system.add_slave(FmuSlave("plant", fmu_dir / "KafPlant.fmu"), plant_parameters_for(sc))
-    ctrl_params = controller_parameters(sc)
-    if controller == "fmu":
+    ctrl = controller_slave
+    if ctrl is None:
         ctrl = FmuSlave("controller", Path(controller_fmu) if controller_fmu else fmu_dir / "KafController.fmu")
-    else:
-        ctrl = _serial_controller(controller, realtime)
-        if realtime:   # the board counts late ticks; the session's pacer does the waiting
-            ctrl.paced, ctrl.external_pacing = True, True
-    system.add_slave(ctrl, ctrl_params)
+    system.add_slave(ctrl, controller_parameters(sc))
     board = BoardIO(sc.quantisation.board_params(), seed=sc.quantisation.seed)
     system.connect([f"plant.encoder_shaft_{j}" for j in J4] + [f"plant.sensor_voltage_{j}" for j in J3],
                    [f"controller.encoder_count_{j}" for j in J4] + [f"controller.adc_code_{j}" for j in J3],
@@ -114,29 +113,6 @@ def build_system(sc: Scenario, fmu_dir: Path, controller: str = "fmu",
     system.connect([f"controller.pwm_{j}" for j in J3], [f"plant.duty_{j}" for j in J3], PwmToDuty(board),
                    name="PWM -> L298 duty")
     return system, ["controller", "plant"]
-
-
-def _serial_controller(spec: str, realtime: bool = False):
-    """``serial:PORT[@BAUD]``, ``emulator`` or ``qemu``: the controller board over a serial link (issue 6;
-    qemu: the firmware on the Due's Cortex-M3 in QEMU, processor in the loop, issue 14)."""
-    try:
-        from kafsim.hw_bridge.serial_slave import SerialControllerSlave
-    except ImportError:
-        raise InputError("controller", spec, "fmu (the serial bridge is not available in this build)") from None
-    if spec in ("emulator", "qemu"):
-        from kafsim.hw_bridge.emulator import board_process_slave
-        return board_process_slave("controller", spec, realtime=realtime)
-    if spec.startswith("serial:"):
-        rest = spec[len("serial:"):]
-        port, _, baud = rest.partition("@")
-        if not port:
-            raise InputError("controller", spec, "serial:PORT[@BAUD]")
-        try:
-            b = int(baud) if baud else 921600
-        except ValueError:
-            raise InputError("controller", spec, "serial:PORT[@BAUD] with an integer baud rate") from None
-        return SerialControllerSlave("controller", port, b)
-    raise InputError("controller", spec, "fmu, emulator, qemu or serial:PORT[@BAUD]")
 
 
 @dataclass
@@ -166,20 +142,27 @@ class SessionResult:
         return 3 if self.tripped else 0
 
 
-def run_session(sc: Scenario, *, fmu_dir: Path | None = None, controller: str = "fmu", duration_s: float | None = None,
-                recorder=None, progress=None, controller_fmu: Path | None = None, build: bool = True,
-                realtime: bool = False) -> SessionResult:
-    """Run ``sc``. ``recorder``: an object with ``record_block(t_ns, rows)``, ``log(t_ns, level, text)`` and
-    ``close()`` (the MCAP session recorder); ``progress``: ``advance(n_ticks)`` callback;
-    ``controller_fmu``: an FMU with KafController's interface to run in the controller's place; ``build``: False
-    when ``fmu_dir`` already holds the FMUs to use (the runner's workers get them by content hash);
-    ``realtime``: pace every step to the wall clock (docs/cosimulation.md, "Real-time paced mode")."""
+def execute_session(sc: Scenario, *, fmu_dir: Path | None = None, controller_slave=None,
+                    duration_s: float | None = None, recorder=None, progress=None,
+                    controller_fmu: Path | None = None, build: bool = True,
+                    realtime: bool = False) -> SessionResult:
+    """Run ``sc`` on the master: its system (:func:`build_system`), the fixed-step algorithm, the
+    execution with its observers and manipulators. :func:`kafsim.sessions.run_session` composes a
+    session from its parts (which controller backend, which recorder) and calls this.
+
+    ``controller_slave``: the controller in the loop (None: the controller FMU, see
+    :func:`build_system`); ``recorder``: an object with ``record_block(t_ns, rows)``,
+    ``log(t_ns, level, text)`` and ``close()`` (the MCAP session recorder); ``progress``:
+    ``advance(n_ticks)`` callback; ``controller_fmu``: an FMU with KafController's interface to run
+    in the controller's place; ``build``: False when ``fmu_dir`` already holds the FMUs to use (the
+    runner's workers get them by content hash); ``realtime``: pace every step to the wall clock
+    (docs/cosimulation.md, "Real-time paced mode")."""
     from kafsim.fmus.rig import DEFAULT_OUT, build_all
     fmu_dir = Path(fmu_dir or DEFAULT_OUT)
     if build:
         build_all(fmu_dir)
     tick_ns = sc.tick_us * 1000
-    system, order = build_system(sc, fmu_dir, controller, controller_fmu, realtime)
+    system, order = build_system(sc, fmu_dir, controller_slave, controller_fmu)
     algorithm = FixedStepAlgorithm(system, sc.order, order)
     ex = Execution(algorithm, tick_ns)
     pacer = rt = None
@@ -294,7 +277,7 @@ def trip_summary(res: SessionResult) -> dict | None:
     """``{t, cause, joint, after_fault_s}`` of the safety trip, or None."""
     if not res.tripped or res.trip_t_ns is None:
         return None
-    from kafsim.hw_bridge.firmware.core_binding import STATUS
+    from kafsim.fmus.controller.core_binding import STATUS
     from kafsim.orchestrator.observers import TRIP_WORDS
     word = int(res.trip_status)
     causes = [text for name, text in TRIP_WORDS.items() if word & STATUS[name]]

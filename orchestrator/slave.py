@@ -13,7 +13,7 @@ Call order (the algorithm guarantees it; a slave may assume it)::
     repeat:  set_inputs(values); step(t_ns, dt_ns); get_outputs()
     terminate()                          # once, also after an error (must not raise)
 
-Error contract: any method may raise :class:`SlaveError` (a :class:`~kafsim.orchestrator.errors.KafsimError`)
+Error contract: any method may raise :class:`SlaveError` (a :class:`~kafsim.errors.KafsimError`)
 with a message naming the slave and what failed; the execution stops, records the error event
 and calls ``terminate`` on every slave. A slave never exits the process.
 
@@ -25,7 +25,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Protocol, Sequence, runtime_checkable
 
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.errors import KafsimError
 
 __all__ = ["VariableInfo", "Slave", "SlaveError", "FunctionSlave"]
 

@@ -12,7 +12,7 @@ import zipfile
 import xml.etree.ElementTree as ET
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.system import SystemStructure
 
 __all__ = ["load_ssp"]

@@ -35,7 +35,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["Sweep", "Case", "parse_sweep", "expand", "case_of", "case_seed", "set_key", "DISTRIBUTIONS"]
 

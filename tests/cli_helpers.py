@@ -14,7 +14,7 @@ def kafsim(*args, timeout=300, env=None, cwd=None):
     """Run ``kafsim ARGS`` and return the CompletedProcess (text mode)."""
     e = dict(os.environ)
     e.update(env or {})
-    return subprocess.run([sys.executable, "-m", "kafsim.orchestrator.cli", *map(str, args)], capture_output=True,
+    return subprocess.run([sys.executable, "-m", "kafsim.cli", *map(str, args)], capture_output=True,
                           text=True, timeout=timeout, env=e, cwd=cwd or REPO)
 
 

@@ -11,7 +11,7 @@ import pytest
 
 from kafsim.orchestrator.assessments import (BaselineTube, fmt_number, numeric_summary_paths, read_baseline,
                                              summary_value, tube, write_baseline)
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.scenario import load_scenario, parse_scenario
 from kafsim.orchestrator.session import SUMMARY_KEYS
 from kafsim.orchestrator.sweep import case_of, case_seed, expand
@@ -292,7 +292,7 @@ def test_tube_is_the_band_over_the_time_window():
 
 @pytest.fixture(scope="module")
 def short_session():
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -379,7 +379,8 @@ def _paths(v, prefix=""):
 def test_the_summary_has_exactly_the_documented_keys_and_the_trip():
     import re
     import warnings
-    from kafsim.orchestrator.session import run_session, summarise
+    from kafsim.orchestrator.session import summarise
+    from kafsim.sessions import run_session
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         s = summarise(run_session(load_scenario("fault-stuck-encoder")))

@@ -18,12 +18,12 @@ import pytest
 
 from kafsim.hw_bridge import protocol as P
 from kafsim.hw_bridge.emulator import build_emulator, start_emulator
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware.core_binding import STATUS, ControllerCore, status_names
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller.core_binding import STATUS, ControllerCore, status_names
 from kafsim.hw_bridge.serial_slave import INPUTS, OUTPUTS, BoardError, SerialControllerSlave, query_hello
 from kafsim.hw_bridge.testing import CorruptingRelay, DcMotorPlant
 from kafsim.hw_bridge.transport import LinkLost, SerialTransport
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.slave import Slave, SlaveError
 
 from .cli_helpers import assert_clean_input_error, kafsim
@@ -412,7 +412,7 @@ def test_cli_device_hello_and_ports(emu):
 
 
 def test_cli_device_emulate_serves_until_ctrl_c():
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "device", "emulate"],
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "device", "emulate"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=os.path.dirname(os.path.dirname(__file__)))
     try:
@@ -440,7 +440,7 @@ def test_cli_device_emulate_in_the_background_stops_on_sigterm_and_sighup(tmp_pa
     """A non-interactive shell starts background jobs with SIGINT ignored: SIGTERM and SIGHUP must
     stop the emulator as cleanly as Ctrl-C does (the board process goes with it)."""
     out, err = tmp_path / "out", tmp_path / "err"
-    cmd = f"{sys.executable} -m kafsim.orchestrator.cli device emulate > {out} 2> {err} & echo $!"
+    cmd = f"{sys.executable} -m kafsim.cli device emulate > {out} 2> {err} & echo $!"
     pid = int(subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, cwd=REPO_DIR,
                              check=True).stdout.strip())
     board = []

@@ -11,13 +11,15 @@ import subprocess
 import numpy as np
 import pytest
 
-from kafsim.fmus.native import _compiler
+from kafsim.native import _compiler
 from kafsim.hw_bridge import protocol as P
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware.core_binding import STATUS, ControllerCore
-from kafsim.hw_bridge.testing import CORE_DIR, DUE_DIR, DcMotorPlant, SketchStub
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller.core_binding import STATUS, ControllerCore
+from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, CONTROLLER_CORE_DIR, FIRMWARE_DIR, PROTO_DIR
+from kafsim.hw_bridge.testing import DUE_DIR, DcMotorPlant, SketchStub
 
-HOST_DIR = CORE_DIR.parent / "host"
+HOST_DIR = FIRMWARE_DIR / "host"
+INC = [f"-I{d}" for d in BOARD_INCLUDE_DIRS]
 STRICT = ["-std=c99", "-Wall", "-Wextra", "-Werror", "-pedantic", "-O2"]
 HASH = P.layout_hash()
 IDX = {p.name: i for i, p in enumerate(cp.PARAMS)}
@@ -39,15 +41,15 @@ def _cc(args, cwd=None):
 # ---------------------------------------------------------------------------------------------
 # builds
 def test_protocol_core_compiles_strictly(tmp_path):
-    _cc([_compiler(), *STRICT, "-Wconversion", "-Wshadow", f"-I{CORE_DIR}", "-c",
-         str(CORE_DIR / "kaf_proto.c"), "-o", str(tmp_path / "p.o")])
+    _cc([_compiler(), *STRICT, "-Wconversion", "-Wshadow", *INC, "-c",
+         str(PROTO_DIR / "kaf_proto.c"), "-o", str(tmp_path / "p.o")])
     _cc([_cxx(), "-std=c++11", "-Wall", "-Wextra", "-Werror", "-x", "c++", "-fsyntax-only",
-         f"-I{CORE_DIR}", str(CORE_DIR / "kaf_proto.h")])
+         *INC, str(PROTO_DIR / "kaf_proto.h")])
 
 
 def test_emulator_compiles_strictly(tmp_path):
-    _cc([_compiler(), *STRICT, f"-I{CORE_DIR}", "-o", str(tmp_path / "emu"),
-         str(HOST_DIR / "kaf_emulator.c"), str(CORE_DIR / "kaf_proto.c"), str(CORE_DIR / "kaf_ctrl.c"),
+    _cc([_compiler(), *STRICT, *INC, "-o", str(tmp_path / "emu"),
+         str(HOST_DIR / "kaf_emulator.c"), str(PROTO_DIR / "kaf_proto.c"), str(CONTROLLER_CORE_DIR / "kaf_ctrl.c"),
          "-lm"])
 
 
@@ -55,14 +57,15 @@ def test_due_sketch_compiles_and_links_on_the_host_with_the_stub_hal(tmp_path):
     """The sketch's C logic and the stub HAL as strict C99, the .ino as C++ (Arduino.h stub),
     linked with the core into a host program that runs setup() and loop()."""
     objs = []
-    for src, inc in ((DUE_DIR / "kaf_sketch.c", [DUE_DIR, CORE_DIR]), (DUE_DIR / "kaf_hal_stub.c", [DUE_DIR]),
-                     (CORE_DIR / "kaf_proto.c", [CORE_DIR]), (CORE_DIR / "kaf_ctrl.c", [CORE_DIR])):
+    for src, inc in ((DUE_DIR / "kaf_sketch.c", [DUE_DIR, *BOARD_INCLUDE_DIRS]), (DUE_DIR / "kaf_hal_stub.c", [DUE_DIR]),
+                     (PROTO_DIR / "kaf_proto.c", BOARD_INCLUDE_DIRS),
+                     (CONTROLLER_CORE_DIR / "kaf_ctrl.c", [CONTROLLER_CORE_DIR])):
         obj = tmp_path / (src.stem + ".o")
         _cc([_compiler(), *STRICT, "-Wconversion", *[f"-I{d}" for d in inc], "-c", str(src), "-o", str(obj)])
         objs.append(str(obj))
     ino = tmp_path / "kafsim_due.o"
     _cc([_cxx(), "-std=c++11", "-Wall", "-Wextra", "-Werror", "-x", "c++", f"-I{DUE_DIR / 'stub'}",
-         f"-I{DUE_DIR}", f"-I{CORE_DIR}", "-include", "Arduino.h", "-c", str(DUE_DIR / "kafsim_due.ino"),
+         f"-I{DUE_DIR}", *INC, "-include", "Arduino.h", "-c", str(DUE_DIR / "kafsim_due.ino"),
          "-o", str(ino)])
     main = tmp_path / "main.cpp"
     main.write_text('#include "kaf_hal_stub.h"\n#include "kaf_sketch.h"\n'
@@ -70,7 +73,7 @@ def test_due_sketch_compiles_and_links_on_the_host_with_the_stub_hal(tmp_path):
                     "int main() { setup(); for (unsigned t = 0; t < 1000; ++t) { kaf_stub_set_micros(t);"
                     " loop(); }\n return kaf_sketch_board()->state == KAF_STATE_IDLE ? 0 : 1; }\n")
     exe = tmp_path / "sketch"
-    _cc([_cxx(), "-std=c++11", "-Wall", f"-I{DUE_DIR}", f"-I{CORE_DIR}", str(main), str(ino), *objs,
+    _cc([_cxx(), "-std=c++11", "-Wall", f"-I{DUE_DIR}", *INC, str(main), str(ino), *objs,
          "-lm", "-o", str(exe)])
     assert subprocess.run([str(exe)]).returncode == 0
 

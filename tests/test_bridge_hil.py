@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 
 from kafsim.hw_bridge import protocol as P
-from kafsim.hw_bridge.firmware.core_binding import STATUS, ControllerCore
+from kafsim.fmus.controller.core_binding import STATUS, ControllerCore
 from kafsim.hw_bridge.serial_slave import INPUTS, OUTPUTS, SerialControllerSlave, query_hello
 from kafsim.hw_bridge.testing import DcMotorPlant
 

@@ -1,5 +1,5 @@
 """The PC <-> board protocol as pure functions (hw_bridge/protocol.py) and its C twin
-(firmware/core/kaf_proto.c, through ctypes): CRC, COBS, frames, messages, layout hash."""
+(firmware/proto/kaf_proto.c, through ctypes): CRC, COBS, frames, messages, layout hash."""
 
 from __future__ import annotations
 
@@ -14,8 +14,9 @@ from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
 from kafsim.hw_bridge import protocol as P
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.testing import (CORE_DIR, CFrameDecoder, c_cobs_decode, c_cobs_encode,
+from kafsim.fmus.controller import params as cp
+from kafsim.hw_bridge.firmware import PROTO_DIR
+from kafsim.hw_bridge.testing import (CFrameDecoder, c_cobs_decode, c_cobs_encode,
                                proto_library)
 
 SETTINGS = settings(max_examples=150, deadline=None, derandomize=True,
@@ -254,7 +255,7 @@ def test_message_round_trip_through_frames(msg):
 
 
 def test_message_sizes_match_the_c_header_and_the_doc():
-    header = (CORE_DIR / "kaf_proto.h").read_text()
+    header = (PROTO_DIR / "kaf_proto.h").read_text()
     sizes = {m[1]: int(m[2]) for m in re.finditer(r"#define KAF_MSG_(\w+)_SIZE (\d+)u", header)}
     codes = {m[1]: int(m[2], 16) for m in re.finditer(r"#define KAF_MSG_(\w+) 0x([0-9A-F]{2})u", header)}
     fixed = {name: P.MESSAGES[code]._S.size for code, name in P.MESSAGE_NAMES.items()
@@ -262,7 +263,7 @@ def test_message_sizes_match_the_c_header_and_the_doc():
     assert {k: v for k, v in sizes.items() if k in fixed} == fixed
     assert sizes["CONFIG_HEAD"] == 3 and sizes["CONFIG_ENTRY"] == 10 and sizes["ERROR_HEAD"] == 6
     assert {n: codes[n] for n in P.MESSAGE_NAMES.values()} == {n: c for c, n in P.MESSAGE_NAMES.items()}
-    doc = (CORE_DIR.parents[2] / "docs" / "protocol.md").read_text()
+    doc = (PROTO_DIR.parents[2] / "docs" / "protocol.md").read_text()
     for name, size in fixed.items():
         assert re.search(rf"\| `{name}` \| 0x{[c for c, n in P.MESSAGE_NAMES.items() if n == name][0]:02X} "
                          rf"\|[^|]*\| {size} \|", doc), name

@@ -1,4 +1,4 @@
-"""Tests of the C controller core (hw_bridge/firmware/core) through its ctypes binding.
+"""Tests of the C controller core (fmus/controller/core) through its ctypes binding.
 
 Paper: Alipour et al., sec. 4.2 / 5.1-5.3, eq. 17 and eq. 18. All tests are fast (the core runs
 a tick in a few microseconds); the closed-loop ones use a small DC-motor model written here.
@@ -15,12 +15,12 @@ from decimal import ROUND_HALF_UP, Decimal
 import numpy as np
 import pytest
 
-from kafsim.fmus.native import _compiler
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware.core_binding import (CORE_DIR, PHASE, STATUS, ControllerCore,
+from kafsim.native import _compiler
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller.core_binding import (CORE_DIR, PHASE, STATUS, ControllerCore,
                                              CoreParamError, KafCtrlInputs, KafCtrlOutputs,
                                              KafCtrlParams, library, status_names)
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 D = math.radians
 TWO_PI = 2 * math.pi
@@ -80,7 +80,7 @@ def state_b(p=cp.DEFAULTS, s=1.0):
 # ---------------------------------------------------------------------------------------------
 # one table, generated files, clean build
 def test_generated_header_and_doc_table_are_up_to_date():
-    assert cp.stale_files() == [], "run: python -m kafsim.hw_bridge.firmware.controller_params"
+    assert cp.stale_files() == [], "run: python -m kafsim.fmus.controller.params"
 
 
 def test_c_table_matches_python_table():
@@ -240,7 +240,7 @@ def test_a_first_tick_of_zeros_does_not_upset_the_start_up():
 
 
 def test_trip_text_is_the_session_events_wording():
-    from kafsim.hw_bridge.firmware.core_binding import trip_text
+    from kafsim.fmus.controller.core_binding import trip_text
     from kafsim.orchestrator.observers import status_text
     causes = [n for n in STATUS if n.startswith("TRIP_")]
     joints = [n for n in STATUS if n.startswith("JOINT_")]

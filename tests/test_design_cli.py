@@ -9,7 +9,7 @@ from pathlib import Path
 
 import pytest
 
-from kafsim.orchestrator.cli import main
+from kafsim.cli import main
 
 ROOT = Path(__file__).resolve().parents[1]
 KAFSIM = ROOT / ".venv" / "bin" / "kafsim"

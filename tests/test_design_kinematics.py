@@ -17,7 +17,7 @@ from kafsim.design.robot_axis import (
     ALPHA_RANGE, AxisProblem, L_RANGE_M, N_VARIABLES, PHI_RANGE, PSI_RANGE, design_bounds,
     pack, robot_point, robot_points, rot_x, rot_y, rot_z, unpack,
 )
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 RNG = np.random.default_rng(12345)
 deg = np.deg2rad

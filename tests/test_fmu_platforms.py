@@ -231,7 +231,7 @@ def test_rebuilding_in_another_directory_gives_byte_identical_files(tmp_path, fm
 def test_build_fmus_without_mingw_builds_linux64_with_one_warning_line(tmp_path, monkeypatch, capsys):
     import argparse
     from kafsim.fmus import fmu_builder
-    from kafsim.orchestrator.commands import build_fmus
+    from kafsim.cli.commands import build_fmus
     names, suffix, flags = fmu_builder.PLATFORMS["win64"]
     monkeypatch.setitem(fmu_builder.PLATFORMS, "win64", (("no-such-x86_64-w64-mingw32-gcc",), suffix, flags))
     assert build_fmus.run(argparse.Namespace(out=str(tmp_path))) == 0

@@ -14,7 +14,7 @@ from fmpy.validation import validate_fmu
 from kafsim.fmus.board_io.model import BoardIO
 from kafsim.fmus.plant.model import PlantModel, plant_parameters
 from kafsim.fmus.rig import COMPONENTS, CONNECTIONS, build_all
-from kafsim.hw_bridge.firmware.core_binding import ControllerCore
+from kafsim.fmus.controller.core_binding import ControllerCore
 
 pytestmark = pytest.mark.integration
 TICK = 1e-3
@@ -370,7 +370,7 @@ def test_controller_defaults_agree_with_the_plant_and_board():
     """The board's motor model, sensor and ADC settings default to the plant's nominal values."""
     from kafsim.fmus.board_io.model import default_params
     from kafsim.fmus.plant.fmu import ACS712
-    from kafsim.hw_bridge.firmware.controller_params import DEFAULTS
+    from kafsim.fmus.controller.params import DEFAULTS
     plant = plant_parameters(2)
     for j, name in enumerate(("theta", "phi", "alpha")):
         m = plant.motor[j]

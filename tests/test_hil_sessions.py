@@ -14,7 +14,8 @@ import numpy as np
 import pytest
 
 from kafsim.orchestrator.scenario import load_scenario
-from kafsim.orchestrator.session import run_session, summarise
+from kafsim.orchestrator.session import summarise
+from kafsim.sessions import run_session
 from tests.cli_helpers import REPO
 
 pytestmark = pytest.mark.integration
@@ -74,7 +75,7 @@ def test_session_survives_a_corrupting_link_without_stepping_a_tick_twice():
 
 def test_killing_the_board_mid_session_ends_the_run_cleanly(tmp_path):
     rec, out = tmp_path / "r.mcap", tmp_path / "s.json"
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "run", "paper-sim", "--controller", "emulator",
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "run", "paper-sim", "--controller", "emulator",
                              "--record", rec, "--summary-json", out, "--quiet"], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
@@ -97,7 +98,7 @@ def test_killing_the_board_mid_session_ends_the_run_cleanly(tmp_path):
     s = json.loads(out.read_text())
     errors = [e for e in s["events"] if e["level"] == "ERROR"]
     assert errors and "run aborted" in errors[0]["text"]
-    ins = subprocess.run([sys.executable, "-m", "kafsim.orchestrator.cli", "inspect", rec, "--json"], cwd=REPO,
+    ins = subprocess.run([sys.executable, "-m", "kafsim.cli", "inspect", rec, "--json"], cwd=REPO,
                          capture_output=True, text=True)
     assert ins.returncode == 0, ins.stderr                     # finished properly: no recovery needed
     got = json.loads(ins.stdout)

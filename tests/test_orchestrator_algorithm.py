@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 
 from kafsim.orchestrator.algorithm import FixedStepAlgorithm
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.execution import Execution, Observer
 from kafsim.orchestrator.manipulators import Fault, FaultInjector
 from kafsim.orchestrator.slave import FunctionSlave

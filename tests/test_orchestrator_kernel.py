@@ -13,10 +13,11 @@ import pytest
 
 from kafsim.fmus.rig import build_all
 from kafsim.orchestrator.algorithm import FixedStepAlgorithm
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.execution import Execution, Observer
 from kafsim.orchestrator.scenario import load_scenario
-from kafsim.orchestrator.session import build_system, run_session, summarise
+from kafsim.orchestrator.session import build_system, summarise
+from kafsim.sessions import run_session
 from kafsim.orchestrator.slave import FunctionSlave, SlaveError
 from kafsim.orchestrator.system import SystemStructure
 from kafsim.orchestrator.transforms import QuantisationConfig

@@ -12,7 +12,8 @@ from kafsim.fmus.rig import build_all
 from kafsim.orchestrator.algorithm import FixedStepAlgorithm
 from kafsim.orchestrator.execution import Execution, Observer
 from kafsim.orchestrator.scenario import load_scenario, parse_scenario
-from kafsim.orchestrator.session import PAPER_RMS_BOUNDS_DEG, run_session, summarise
+from kafsim.orchestrator.session import PAPER_RMS_BOUNDS_DEG, summarise
+from kafsim.sessions import run_session
 from tests.cli_helpers import assert_clean_input_error, kafsim
 
 pytestmark = pytest.mark.integration

@@ -43,6 +43,10 @@ def test_every_package_folder_is_mapped_under_kafsim():
     listed = set(cfg["packages"])
     assert all(p == "kafsim" or p.startswith("kafsim.") for p in listed)
     found = {"kafsim"}
+    # the root package's own subpackages (the command line, the sessions): folders of kafsim/ with an __init__
+    for d in (REPO / "kafsim").rglob("*"):
+        if d.is_dir() and d.name != "__pycache__" and (d / "__init__.py").is_file():
+            found.add(".".join(d.relative_to(REPO).parts))
     for top in MAPPED:
         for d in [REPO / top, *(p for p in (REPO / top).rglob("*") if p.is_dir())]:
             if d.name == "__pycache__" or not any(f.is_file() for f in d.iterdir()):
@@ -108,7 +112,7 @@ def test_the_wheel_contains_one_namespace_and_its_run_time_data(dists):
     assert {n.split("/")[0] for n in names} == {"kafsim", wheel.name.split("-py3")[0] + ".dist-info"}
     for need in ("kafsim/scenarios/paper-sim.toml", "kafsim/scenarios/baselines/board-emulator.mcap",
                  "kafsim/fmus/plant/src/kaf_rigid_body_gen.c",
-                 "kafsim/hw_bridge/firmware/core/kaf_ctrl.c", "kafsim/hw_bridge/firmware/host/kaf_emulator.c",
+                 "kafsim/fmus/controller/core/kaf_ctrl.c", "kafsim/hw_bridge/firmware/host/kaf_emulator.c",
                  "kafsim/orchestrator/kernel/kaf_step_kernel.c", "kafsim/fmus/fmi2/kaf_fmi2_slave.c"):
         assert need in names, need
     top = zipfile.ZipFile(wheel).read(wheel.name.split("-py3")[0] + ".dist-info/top_level.txt").decode().split()
@@ -142,7 +146,7 @@ def test_the_wheel_runs_from_an_empty_directory(dists, tmp_path):
         return subprocess.run([str(kafsim), *args], capture_output=True, text=True, cwd=work, env=env,
                               timeout=600, **kw)
 
-    r = subprocess.run([str(py), "-c", "import kafsim, kafsim.orchestrator.cli; print(kafsim.__version__)"],
+    r = subprocess.run([str(py), "-c", "import kafsim, kafsim.cli; print(kafsim.__version__)"],
                        capture_output=True, text=True, cwd=work, env=env)
     assert r.returncode == 0 and r.stdout.strip(), r.stderr
     for name in OLD_TOP_LEVEL:

@@ -89,7 +89,7 @@ def test_first_difference_finds_a_changed_bit(paper_sim):
 
 def test_closed_loop_pil_session_through_the_pty_equals_the_fmu_session(paper_sim):
     from kafsim.hw_bridge.testing import same_rows_as_on_the_wire
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     sc, fmu, *_ = paper_sim
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -165,7 +165,7 @@ def test_firmware_fits_the_due_and_the_doc_table_is_this_build(paper_sim):
 
 def test_device_emulate_target_qemu_serves_the_board_and_stops_on_sigterm():
     from kafsim.hw_bridge.serial_slave import query_hello
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "device", "emulate", "--target",
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "device", "emulate", "--target",
                              "qemu"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=REPO)
     try:
         port = proc.stdout.readline().strip()

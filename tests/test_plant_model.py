@@ -12,7 +12,7 @@ from scipy.optimize import brentq
 
 from kafsim.fmus.plant.model import PlantModel, SUBJECT_PRESETS, plant_parameters
 from kafsim.fmus.plant.trajectories import sine_eq17
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from tests.newton_euler import rigid_body_torques
 
 TABLE1 = np.array([
@@ -176,7 +176,7 @@ def test_inverse_forward_round_trip_reproduces_eq17(reduced_model):
 
 def test_eq17_peak_knee_torque_matches_paper(full):
     """Sec. 5.3: "the required theta-motor torque was about 29 Nm"."""
-    from kafsim.orchestrator.commands.torques import compute_torques
+    from kafsim.cli.commands.torques import compute_torques
     t, q, T = compute_torques(subject=2, rate=100)
     peak = np.abs(T[:, 0]).max()
     assert abs(peak / 29.0 - 1) < 0.03, peak

@@ -60,7 +60,8 @@ def test_exported_fmu_has_exactly_kafcontrollers_interface_and_validates(py_fmu)
 
 def test_python_pi_controller_reproduces_the_c_controllers_session(py_fmu):
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import run_session, summarise
+    from kafsim.orchestrator.session import summarise
+    from kafsim.sessions import run_session
     sc = load_scenario("paper-sim")
     c_res = run_session(sc)
     py_res = run_session(sc, controller_fmu=py_fmu)
@@ -90,3 +91,17 @@ def test_export_names_the_class_it_needs(tmp_path):
     assert_clean_input_error(proc, "--class", "A, B")
     proc = kafsim("export-controller", src, "--class", "C", "--out", tmp_path / "o")
     assert_clean_input_error(proc, "--class", "C")
+
+
+def test_controller_fmu_with_another_controller_names_where_that_controller_came_from():
+    """``--controller-fmu`` replaces the controller FMU only: with a board in the loop it is refused,
+    and the message says which controller the session has and whether the scenario or the command
+    line chose it (issue 20: "(the default)" was wrong for a preset whose controller is a board)."""
+    from kafsim.fmus.rig import build_all
+    ctrl = build_all()["KafController"]
+    proc = kafsim("run", "--duration", "0.1", "--no-record", "--controller", "emulator", "--controller-fmu", ctrl)
+    assert_clean_input_error(proc, "--controller-fmu", "used with the controller fmu",
+                             "this session's controller is emulator (--controller)")
+    proc = kafsim("run", "board-emulator", "--duration", "0.1", "--no-record", "--controller-fmu", ctrl)
+    assert_clean_input_error(proc, "--controller-fmu", "this session's controller is emulator "
+                                                       "([scenario] controller of board-emulator)")

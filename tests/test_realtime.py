@@ -18,7 +18,8 @@ import pytest
 
 from kafsim.orchestrator.realtime import Pacer
 from kafsim.orchestrator.scenario import load_scenario
-from kafsim.orchestrator.session import run_session, summarise
+from kafsim.orchestrator.session import summarise
+from kafsim.sessions import run_session
 
 from .cli_helpers import REPO, kafsim
 

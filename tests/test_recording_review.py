@@ -21,9 +21,9 @@ pytestmark = pytest.mark.integration
 
 
 def _run(path, scenario, **kw):
-    from kafsim.orchestrator.recording_glue import open_recorder
+    from kafsim.sessions.recorder import open_recorder
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     sc = load_scenario(scenario)
     rec, _ = open_recorder(path, sc)
     try:

@@ -421,7 +421,7 @@ def test_git_revision_is_this_checkouts_commit_marked_dirty_and_unknown_outside_
     import importlib.util
     import shutil
     import subprocess
-    from kafsim.orchestrator import recording_glue
+    from kafsim.sessions import recorder as recorder
     from tests.cli_helpers import REPO
 
     def git(*args, cwd=REPO):
@@ -429,12 +429,12 @@ def test_git_revision_is_this_checkouts_commit_marked_dirty_and_unknown_outside_
 
     head = git("rev-parse", "HEAD")
     dirty = bool(git("status", "--porcelain", "--untracked-files=no"))
-    assert recording_glue._git_revision() == head + ("-dirty" if dirty else "")
+    assert recorder._git_revision() == head + ("-dirty" if dirty else "")
 
     other = tmp_path / "project"
-    (other / "venv" / "kafsim" / "orchestrator").mkdir(parents=True)
-    copy = other / "venv" / "kafsim" / "orchestrator" / "recording_glue.py"
-    shutil.copy(recording_glue.__file__, copy)
+    (other / "venv" / "kafsim" / "sessions").mkdir(parents=True)
+    copy = other / "venv" / "kafsim" / "sessions" / "recorder.py"
+    shutil.copy(recorder.__file__, copy)
     git("init", "-q", cwd=other)
     git("-c", "user.name=x", "-c", "user.email=x@y", "commit", "-q", "--allow-empty", "-m", "theirs", cwd=other)
     spec = importlib.util.spec_from_file_location("glue_copy", copy)
@@ -450,7 +450,7 @@ def test_recording_metadata_names_the_fmus_the_session_ran(tmp_path):
     import shutil
     from fmpy import read_model_description
     from kafsim.fmus.rig import build_all
-    from kafsim.orchestrator.recording_glue import run_metadata
+    from kafsim.sessions.recorder import run_metadata
     from kafsim.orchestrator.scenario import load_scenario
 
     def sha(p):

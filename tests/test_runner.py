@@ -217,7 +217,7 @@ def test_a_local_cluster_runs_its_workers_without_the_profiler_and_with_a_slow_s
     processes (docs/cosimulation.md, "Execution"), and leaves the caller's Dask configuration as it was."""
     import dask
     import distributed  # noqa: F401 - its defaults enter Dask's configuration on import
-    from kafsim.orchestrator.runner import LOCAL_CLUSTER_CONFIG, Runner, fmu_set
+    from kafsim.sessions.runner import LOCAL_CLUSTER_CONFIG, Runner, fmu_set
     before = _worker_settings()
     with Runner(fmu_set(), scheduler="local:1") as r:
         r._get(2)
@@ -274,7 +274,7 @@ def _descendants(pid: int) -> dict[int, int]:
 
 def _start_sweep(d: Path, out: str):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "sweep", "long.toml", "--out", out,
+    return subprocess.Popen([sys.executable, "-m", "kafsim.cli", "sweep", "long.toml", "--out", out,
                              "--jobs", "2"], cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
 
@@ -341,7 +341,7 @@ def test_ctrl_c_cancels_and_still_writes_the_finished_rows(long_sweep):
 
 def test_without_a_path_kafsim_test_uses_scenarios_here_else_the_installed_presets(tmp_path, monkeypatch):
     from kafsim.orchestrator.scenario import SCENARIO_DIR
-    from kafsim.orchestrator.suite import default_paths, discover
+    from kafsim.sessions.suite import default_paths, discover
     monkeypatch.chdir(tmp_path)
     assert default_paths() == [SCENARIO_DIR]
     presets = discover([])

@@ -1,6 +1,6 @@
 """Issue 13: safety checks that hold under the datasheet tolerances (docs/safety.md).
 
-The tolerance model is one module (hw_bridge/firmware/tolerance_model.py); the controller's bounds
+The tolerance model is one module (fmus/controller/tolerance_model.py); the controller's bounds
 and the scenario files' Monte Carlo blocks are generated from it. The full Monte Carlo runs are
 `make safety-report` (`kafsim sweep` on both files); here a reduced draw of both files runs through
 the same code: issue 12's sweep expansion and runner.
@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from kafsim.fmus.rig import build_all
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware import tolerance_model as tm
-from kafsim.orchestrator.errors import InputError
-from kafsim.orchestrator.runner import CaseTask, Runner, fmu_set
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller import tolerance_model as tm
+from kafsim.errors import InputError
+from kafsim.sessions.runner import CaseTask, Runner, fmu_set
 from kafsim.orchestrator.scenario import load_scenario, parse_scenario, scenario_from_data
-from kafsim.orchestrator.session import run_session
+from kafsim.sessions import run_session
 from kafsim.orchestrator.sweep import expand, set_key
 from tests.cli_helpers import REPO
 
@@ -43,7 +43,7 @@ def _run(sc):
 
 # ------------------------------------------------------------------ the tolerance model, one place
 def test_scenario_monte_carlo_blocks_are_generated_from_the_tolerance_model():
-    assert tm.stale_scenarios() == [], "run: python -m kafsim.hw_bridge.firmware.tolerance_model"
+    assert tm.stale_scenarios() == [], "run: python -m kafsim.fmus.controller.tolerance_model"
 
 
 def test_controller_defaults_are_the_tolerance_models_bounds():
@@ -133,7 +133,7 @@ def test_what_tripped_the_old_check_now_runs_clean(fmus, what, body):
 # ------------------------------------------------------------------ reduced Monte Carlo (CI)
 def _run_cases(cases) -> list[dict]:
     """The rows `kafsim sweep` writes for ``cases`` (issue 12's runner, 2 workers)."""
-    from kafsim.orchestrator.commands.sweep import case_row
+    from kafsim.cli.commands.sweep import case_row
     fmus = fmu_set()
     with Runner(fmus, jobs=2) as runner:
         out = runner.run([CaseTask(c, fmus) for c in cases])

@@ -10,7 +10,7 @@ import ctypes
 from functools import lru_cache
 from pathlib import Path
 
-from kafsim.fmus.native import load_library
+from kafsim.native import load_library
 
 __all__ = ["SRC_DIR", "BOARD_IO_SOURCES", "KafBoardIOParams", "lib", "default_params", "BoardIO"]
 

@@ -1,13 +1,13 @@
 """The controller FMU ``KafController``: the board's firmware as an FMI 2.0 co-simulation FMU.
 
-It wraps the firmware's controller core (``hw_bridge/firmware/core``), the single implementation
+It wraps the firmware's controller core (``fmus/controller/core``), the single implementation
 of the control law, so the FMU and the board compute the same PWM commands. One ``doStep`` is one
 firmware tick (``tick_s``, default 1 ms): the FMU declares canHandleVariableCommunicationStepSize
 false, and the generic slave keeps it on the tick grid (a master's rounding tolerated, a final partial
 step to the stop time accepted without a tick; docs/fmus.md, "Step contract").
 Its inputs and outputs are exactly what the microcontroller reads and drives, so the hardware
 bridge (``kafsim.hw_bridge.serial_slave``) takes its place one to one. Parameters come from the
-controller's parameter table (``hw_bridge/firmware/controller_params.py``).
+controller's parameter table (``fmus/controller/params.py``).
 """
 
 from __future__ import annotations
@@ -15,13 +15,13 @@ from __future__ import annotations
 from pathlib import Path
 
 from kafsim.fmus.fmu_builder import Experiment, FmuSpec, Variable
-from kafsim.hw_bridge.firmware.controller_params import PARAMS
+from kafsim.fmus.controller.params import PARAMS
 
 __all__ = ["MODEL_IDENTIFIER", "INPUTS", "OUTPUTS", "variables", "controller_spec"]
 
 MODEL_IDENTIFIER = "KafController"
 SRC_DIR = Path(__file__).resolve().parent / "src"
-CORE_DIR = Path(__file__).resolve().parents[2] / "hw_bridge" / "firmware" / "core"
+from . import CORE_DIR
 ENCODERS = ("theta", "phi", "alpha", "psi")
 MOTORS = ("theta", "phi", "alpha")
 #: the parameter table's unit text -> FMI unit; "-" (a ratio or gain) is dimensionless, "1" (FMI 2.0 has

@@ -34,7 +34,7 @@ import xml.etree.ElementTree as ET
 import zipfile
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["interface_table", "find_controller_class", "export_controller", "SLAVE_TEMPLATE"]
 
@@ -270,7 +270,7 @@ def export_controller(file: str | Path, out_dir: str | Path, class_name: str | N
     from pythonfmu.builder import FmuBuilder
 
     from kafsim.fmus.fmu_builder import COPYRIGHT, LICENSE, write_reproducible_zip
-    from kafsim.hw_bridge.firmware.controller_params import DEFAULTS
+    from kafsim.fmus.controller.params import DEFAULTS
     table = interface_table()
     mid = cls
     # unique module names: two exported controllers in one process must not share modules

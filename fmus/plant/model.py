@@ -20,8 +20,8 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.fmus.native import load_library
-from kafsim.orchestrator.errors import InputError, check_range, check_int
+from kafsim.native import load_library
+from kafsim.errors import InputError, check_range, check_int
 
 __all__ = [
     "SRC_DIR", "PLANT_SOURCES", "JOINTS", "MOTOR_JOINTS", "subject_presets", "FIT_RANGE_M",
@@ -67,7 +67,7 @@ _P = ctypes.POINTER(KafPlantParams)
 
 @lru_cache(maxsize=1)
 def lib() -> ctypes.CDLL:
-    """The compiled plant core (built on first use, cached in the per-user cache, :func:`kafsim.fmus.native.cache_dir`)."""
+    """The compiled plant core (built on first use, cached in the per-user cache, :func:`kafsim.native.cache_dir`)."""
     so = load_library("kafplant", PLANT_SOURCES, [SRC_DIR])
     so.kaf_plant_params_size.restype = ctypes.c_size_t
     if so.kaf_plant_params_size() != ctypes.sizeof(KafPlantParams):

@@ -2,7 +2,7 @@
 
 ``sine``: eq. 17, the sample trajectory of the torque estimate: the right leg moves between knee
 flexed + inversion and knee extended + eversion with a 15 s period.
-(The controller's own reference generator lives in the firmware core, hw_bridge/firmware/core;
+(The controller's own reference generator lives in the firmware core, fmus/controller/core;
 tests check that its ``sine`` mode equals this one.)
 """
 

@@ -16,7 +16,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.fmus.native import load_library
+from kafsim.native import load_library
 
 __all__ = ["KERNEL_SOURCES", "TYPES", "KGroup", "KSlave", "KConnection", "KSystem", "KResult", "lib", "StepKernel"]
 

@@ -11,7 +11,7 @@ duration, the events of ``/rosout``, and the joint states (decoded with numpy wh
 a channel share one layout, which is the case for the recorder's fixed-size topics).
 
 A file that is missing, is not MCAP, or has no footer (truncated) while ``recover`` is False
-raises :class:`RecordingError`, an :class:`kafsim.orchestrator.errors.InputError` (CLI exit status 2).
+raises :class:`RecordingError`, an :class:`kafsim.errors.InputError` (CLI exit status 2).
 """
 
 from __future__ import annotations
@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.recording import cdr
 from kafsim.orchestrator.recording.writer import MAGIC, Opcode
 

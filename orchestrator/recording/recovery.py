@@ -18,7 +18,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.orchestrator.output import atomic_path
+from kafsim.terminal import atomic_path
 from kafsim.orchestrator.recording import cdr
 from kafsim.orchestrator.recording.reader import RecordingError, scan_mcap
 from kafsim.orchestrator.recording.writer import McapWriter, Opcode, message_record

@@ -83,10 +83,10 @@ _TRIP_COLOR, _FAULT_COLOR, _CUT_COLOR = (255, 60, 60), (255, 190, 40), (200, 200
 CAMERA = {"position": (1.05, 0.60, -0.08), "look_target": (0.0, 0.10, -0.33), "eye_up": (0.0, 0.0, 1.0)}
 
 
-
 def _short_revision(rev: str) -> str:
     """A commit's first 12 hex digits, keeping a ``-dirty`` mark."""
     return rev[:12] + ("-dirty" if rev.endswith("-dirty") else "")
+
 
 def entity(label: str, *parts: str) -> str:
     """Entity path of a session's series: ``/joints/theta/measured`` or ``/A/joints/...``."""
@@ -183,7 +183,7 @@ def _signals(rec: Recording) -> dict[str, tuple[np.ndarray, np.ndarray]]:
 # --------------------------------------------------------------------------- summary
 
 def _status_bits():
-    from kafsim.hw_bridge.firmware.core_binding import STATUS
+    from kafsim.fmus.controller.core_binding import STATUS
     return STATUS
 
 
@@ -629,7 +629,7 @@ def write_review(mcaps: list[str | Path], rrd: str | Path, *, recover: bool = Fa
         A recording is missing, not MCAP, or truncated (unless ``recover``).
     """
     import rerun as rr
-    from kafsim.orchestrator.output import atomic_path
+    from kafsim.terminal import atomic_path
     if not 1 <= len(mcaps) <= 2:
         raise ValueError("one or two recordings")
     labels = [""] if len(mcaps) == 1 else ["A", "B"]

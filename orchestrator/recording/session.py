@@ -110,7 +110,7 @@ def _lib() -> ctypes.CDLL:
     """kaf_rec.c, built once into the native cache. Loaded as a PyDLL: its calls take microseconds
     and keep the GIL (a CDLL would release and re-take it around each call, and every re-take can
     wait for the main thread)."""
-    from kafsim.fmus.native import build_shared_library
+    from kafsim.native import build_shared_library
     lib = ctypes.PyDLL(str(build_shared_library("kafrec", [Path(__file__).resolve().parent / "kaf_rec.c"])))
     P, I32, I64 = ctypes.c_void_p, ctypes.c_int32, ctypes.c_int64
     lib.kaf_rec_fill.argtypes = [P, I32, I32, P, ctypes.c_uint32, I32, P, I32, P, I32, P, P, P, I32]

@@ -11,7 +11,7 @@
  *                               + offset), 0, 2^bits - 1)
  *            (noise, gain_error and offset per channel; all 0 = the ideal converter. The tolerances
  *            they represent -- ACS712 noise, the Due's ADC gain and offset error, divider resistors --
- *            are written down in docs/safety.md, hw_bridge/firmware/tolerance_model.py)
+ *            are written down in docs/safety.md, fmus/controller/tolerance_model.py)
  *   PWM      duty = pwm / pwm_max
  * "Ideal" (quantisation off) is the same code at 24-bit resolution (transforms.QuantisationConfig). */
 #ifndef KAF_BOARD_IO_H

@@ -1,4 +1,4 @@
-/* Controller FMU callbacks: the firmware's controller core (hw_bridge/firmware/core/kaf_ctrl.c)
+/* Controller FMU callbacks: the firmware's controller core (fmus/controller/core/kaf_ctrl.c)
  * behind the FMI 2.0 co-simulation interface, one doStep = one firmware tick.
  * Its I/O is exactly what the microcontroller reads and drives. */
 #include <math.h>

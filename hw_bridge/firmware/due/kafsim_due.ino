@@ -4,7 +4,7 @@
  * (SerialUSB): HELLO / CONFIG / START, then one controller step per SENSORS tick, answered by
  * ACTUATE; STOP; the watchdog zeroes the PWM after a stated silence. The control law is the
  * controller core (kaf_ctrl.c), the protocol kaf_proto.c: both unchanged from
- * hw_bridge/firmware/core, compiled into the controller FMU and the emulated board too.
+ * fmus/controller/core (with the protocol of hw_bridge/firmware/proto), compiled into the controller FMU and the emulated board too.
  *
  * All logic is in kaf_sketch.c (plain C, HAL calls only); this file only hands setup() and
  * loop() to it, so the logic also compiles on the host against the stub HAL (kaf_hal_stub.c).

@@ -11,8 +11,8 @@ import warnings
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError, check_range
-from kafsim.orchestrator.output import atomic_write_text, print_table, save_figure
+from kafsim.errors import InputError, check_range
+from kafsim.terminal import atomic_write_text, print_table, save_figure
 
 __all__ = ["register", "compute_torques", "PAPER_PEAKS_NM"]
 

@@ -7,13 +7,13 @@ allowed range (inclusive) and a description. From this table are generated
 * the C header ``core/kaf_ctrl_params.h`` (``struct KafCtrlParams``, the X-macro table that
   ``kaf_ctrl.c`` expands into ``kaf_ctrl_default_params`` and the range checks of
   ``kaf_ctrl_init``), committed to git so the firmware builds without Python;
-* the ctypes mirror of the struct (:mod:`kafsim.hw_bridge.firmware.core_binding`);
+* the ctypes mirror of the struct (:mod:`kafsim.fmus.controller.core_binding`);
 * the parameter table of ``docs/controller.md``.
 
 Regenerate after editing the table, and check that the committed files are up to date::
 
-    python -m kafsim.hw_bridge.firmware.controller_params          # rewrite header and doc table
-    python -m kafsim.hw_bridge.firmware.controller_params --check  # exit 1 if either is stale
+    python -m kafsim.fmus.controller.params          # rewrite header and doc table
+    python -m kafsim.fmus.controller.params --check  # exit 1 if either is stale
 
 Angles are in rad, times in s, voltages in V (the paper's PI gains are V/rad and V/(rad s),
 sec. 4.2 and 5.3). The defaults are the paper's simulation gains (sec. 4.2);
@@ -38,7 +38,7 @@ __all__ = ["Param", "PARAMS", "BY_NAME", "DEFAULTS", "MODES", "PRESETS", "JOINTS
 HERE = Path(__file__).resolve().parent
 HEADER_PATH = HERE / "core" / "kaf_ctrl_params.h"
 DOC_PATH = HERE.parent.parent / "docs" / "controller.md"
-DOC_BEGIN = "<!-- BEGIN GENERATED PARAMETER TABLE (hw_bridge/firmware/controller_params.py) -->"
+DOC_BEGIN = "<!-- BEGIN GENERATED PARAMETER TABLE (fmus/controller/params.py) -->"
 DOC_END = "<!-- END GENERATED PARAMETER TABLE -->"
 
 #: measured joints (encoder order) and actuated joints (motor / current-sensor order)
@@ -351,8 +351,8 @@ def generate_header() -> str:
     out = [
         "/* kaf_ctrl_params.h -- parameters of the kafsim controller core.",
         " *",
-        " * GENERATED from hw_bridge/firmware/controller_params.py: do not edit by hand.",
-        " * Regenerate with `python -m kafsim.hw_bridge.firmware.controller_params`.",
+        " * GENERATED from fmus/controller/params.py: do not edit by hand.",
+        " * Regenerate with `python -m kafsim.fmus.controller.params`.",
         " *",
         " * KafCtrlParams holds every parameter; KAF_CTRL_PARAM_TABLE(X) lists them as",
         " * X(type, name, unit, default, min, max) with type D (double) or I (int32_t) and",
@@ -468,7 +468,7 @@ def write_generated() -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m kafsim.hw_bridge.firmware.controller_params",
+    ap = argparse.ArgumentParser(prog="python -m kafsim.fmus.controller.params",
                                  description="Generate the controller core's C header and the "
                                              "parameter table of docs/controller.md.")
     ap.add_argument("--check", action="store_true",
@@ -477,7 +477,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.check:
         stale = stale_files()
         for p in stale:
-            print(f"stale: {p} (run python -m kafsim.hw_bridge.firmware.controller_params)",
+            print(f"stale: {p} (run python -m kafsim.fmus.controller.params)",
                   file=sys.stderr)
         return 1 if stale else 0
     for p in write_generated():

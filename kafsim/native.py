@@ -16,7 +16,7 @@ import subprocess
 import tempfile
 from pathlib import Path
 
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.errors import KafsimError
 
 __all__ = ["CACHE_DIR", "cache_dir", "CFLAGS", "build_shared_library", "load_library", "NativeBuildError"]
 

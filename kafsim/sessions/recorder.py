@@ -32,7 +32,7 @@ def _git_revision() -> str:
 
     try:
         top = git("rev-parse", "--show-toplevel")
-        if top is None or Path(top).resolve() / "orchestrator" / here.name != here:
+        if top is None or Path(top).resolve() / "kafsim" / "sessions" / here.name != here:
             return "unknown"
         rev = git("rev-parse", "HEAD")
         if rev is None:

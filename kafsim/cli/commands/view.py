@@ -33,7 +33,7 @@ import subprocess
 import sys
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError, KafsimError
+from kafsim.errors import InputError, KafsimError
 
 __all__ = ["register", "rerun_executable", "review_path", "APPLICATION_ID", "TIMELINE"]
 

@@ -78,7 +78,7 @@ def run_ports(args) -> int:
 def run_hello(args) -> int:
     from kafsim.hw_bridge import protocol as P
     from kafsim.hw_bridge.serial_slave import query_hello
-    from kafsim.orchestrator.errors import InputError, check_range
+    from kafsim.errors import InputError, check_range
 
     timeout = check_range("--timeout", args.timeout, 0.0, 60.0, lo_open=True, unit="s")
     if args.baud <= 0:
@@ -102,7 +102,7 @@ def run_hello(args) -> int:
 
 
 def run_emulate(args) -> int:
-    from kafsim.orchestrator.errors import InputError
+    from kafsim.errors import InputError
 
     if args.watchdog_ms is not None and not 1 <= args.watchdog_ms <= 65535:
         raise InputError("--watchdog-ms", args.watchdog_ms, "1 to 65535 ms")

@@ -3,7 +3,7 @@
 Thin layer over :mod:`kafsim.design.axis_search` (paper section 3, eq. 1-4): validates the input,
 runs the chosen solver with a progress bar on stderr, prints L, the cost, generations and
 time, and only then writes the ``--json`` record and the ``--plot`` figure (atomically, via
-:mod:`kafsim.orchestrator.output`; missing parent directories are created).
+:mod:`kafsim.terminal`; missing parent directories are created).
 """
 
 from __future__ import annotations
@@ -14,8 +14,8 @@ import sys
 from pathlib import Path
 
 from kafsim.design.ankle_foot import DEFAULT_AXES
-from kafsim.orchestrator.errors import InputError, check_int, check_range
-from kafsim.orchestrator.output import atomic_path, atomic_write_text
+from kafsim.errors import InputError, check_int, check_range
+from kafsim.terminal import atomic_path, atomic_write_text
 
 __all__ = ["register", "run", "DEFAULT_GENERATIONS", "PLOT_SUFFIXES"]
 
@@ -32,7 +32,7 @@ def register(subparsers) -> argparse.ArgumentParser:
         description="Differential Evolution finds the distance L of the robot's S/P axis "
                     "below the ankle point so that the foot plate follows the two-hinge "
                     "ankle-foot model during a combined P/D and I/E motion.")
-    # numbers are read as text and checked by kafsim.orchestrator.errors, so that bad values give
+    # numbers are read as text and checked by kafsim.errors, so that bad values give
     # one clear line and exit status 2
     p.add_argument("--height", default="1.7", metavar="M",
                    help="subject stature, m, 1.4-2.1 (default 1.7)")

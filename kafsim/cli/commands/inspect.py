@@ -16,7 +16,7 @@ import math
 import numpy as np
 
 from kafsim.orchestrator.metrics import TRACKED_JOINTS, rms_tracking_error_deg
-from kafsim.orchestrator.output import print_table
+from kafsim.terminal import print_table
 from kafsim.orchestrator.recording.reader import Recording, read_recording
 
 __all__ = ["register", "inspect_recording", "recording_rms_deg"]

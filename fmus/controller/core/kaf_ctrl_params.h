@@ -1,7 +1,7 @@
 /* kaf_ctrl_params.h -- parameters of the kafsim controller core.
  *
- * GENERATED from hw_bridge/firmware/controller_params.py: do not edit by hand.
- * Regenerate with `python -m kafsim.hw_bridge.firmware.controller_params`.
+ * GENERATED from fmus/controller/params.py: do not edit by hand.
+ * Regenerate with `python -m kafsim.fmus.controller.params`.
  *
  * KafCtrlParams holds every parameter; KAF_CTRL_PARAM_TABLE(X) lists them as
  * X(type, name, unit, default, min, max) with type D (double) or I (int32_t) and

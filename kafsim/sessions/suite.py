@@ -7,7 +7,7 @@ What ``kafsim test`` does, in order (``kafsim sweep`` shares the loading and the
 2. :func:`load_cases`: parse every file and expand its [sweep] (any bad input: :class:`InputError`
    naming the file and the key path, before anything runs); keep the cases whose id contains
    ``-k TEXT``; load each baseline once;
-3. run them all (:class:`kafsim.orchestrator.runner.Runner`);
+3. run them all (:class:`kafsim.sessions.runner.Runner`);
 4. with ``--update-baselines``: write each baseline whose data changed, from the first case that
    uses it, and compare every case against the file as written;
 5. rerun the failed cases with recording when a report wants their MCAP (sessions are
@@ -28,7 +28,7 @@ from xml.sax.saxutils import escape, quoteattr
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["SuiteCase", "discover", "load_cases", "make_tasks", "update_baselines", "junit_xml", "write_report",
            "case_slug", "table_rows"]
@@ -145,7 +145,7 @@ def load_cases(files, keyword: str | None = None, require_expect: bool = True, u
 def make_tasks(cases: list[SuiteCase], fmus, update: bool = False, record: bool = False):
     from kafsim.orchestrator.assessments import signal_columns
     from kafsim.orchestrator.observers import RECORD_COLUMNS
-    from kafsim.orchestrator.runner import CaseTask
+    from kafsim.sessions.runner import CaseTask
     tasks = []
     for c in cases:
         keep = ()
@@ -216,7 +216,7 @@ def update_baselines(cases: list[SuiteCase], results: dict) -> list[tuple[Path, 
         if _same_data(existing, a, t, rows):
             report.append((a.file, "unchanged", writer.id))
         else:
-            from kafsim.orchestrator.recording_glue import _git_revision
+            from kafsim.sessions.recorder import _git_revision
             meta = {"scenario": writer.case.scenario.name, "case": str(writer.index), "case_params": writer.case.label,
                     "rerun": writer.case.rerun_command, "git_revision": _git_revision(),
                     "scenario_toml": writer.case.scenario.text}
@@ -314,7 +314,7 @@ def junit_xml(cases: list[SuiteCase], results: dict, total_s: float) -> str:
 # ------------------------------------------------------------------ --report DIR
 def write_report(report_dir: Path, cases: list[SuiteCase], results: dict, recordings: dict, header: str) -> Path:
     """index.md with every case's verdict; for each failed case its PNG and its MCAP recording."""
-    from kafsim.orchestrator.output import atomic_path, atomic_write_text, save_figure
+    from kafsim.terminal import atomic_path, atomic_write_text, save_figure
     report_dir = Path(report_dir)
     report_dir.mkdir(parents=True, exist_ok=True)
     lines = ["# kafsim test report", "", header, "", "| case | verdict | first failing assessment | rerun |",

@@ -1,8 +1,8 @@
 """The ``kafsim`` command line.
 
-Each subcommand lives in its own module under :mod:`kafsim.orchestrator.commands` and exposes
+Each subcommand lives in its own module under :mod:`kafsim.cli.commands` and exposes
 ``register(subparsers)``, which adds its parser and sets ``func(args) -> int`` (the exit status).
-Bad input raises :class:`kafsim.orchestrator.errors.InputError`: one line on stderr, exit status 2.
+Bad input raises :class:`kafsim.errors.InputError`: one line on stderr, exit status 2.
 """
 
 from __future__ import annotations
@@ -11,23 +11,23 @@ import argparse
 import importlib
 import sys
 
-from kafsim.orchestrator.errors import KafsimError
+from kafsim.errors import KafsimError
 
 __all__ = ["main", "COMMAND_MODULES"]
 
 #: subcommand modules, in the order ``kafsim --help`` lists them
 COMMAND_MODULES = [
-    "kafsim.orchestrator.commands.run",
-    "kafsim.orchestrator.commands.torques",
-    "kafsim.orchestrator.commands.build_fmus",
-    "kafsim.orchestrator.commands.view",
-    "kafsim.orchestrator.commands.inspect",
-    "kafsim.orchestrator.commands.recover",
-    "kafsim.orchestrator.commands.device",
-    "kafsim.orchestrator.commands.optimize_axis",
-    "kafsim.orchestrator.commands.export_controller",
-    "kafsim.orchestrator.commands.test",
-    "kafsim.orchestrator.commands.sweep",
+    "kafsim.cli.commands.run",
+    "kafsim.cli.commands.torques",
+    "kafsim.cli.commands.build_fmus",
+    "kafsim.cli.commands.view",
+    "kafsim.cli.commands.inspect",
+    "kafsim.cli.commands.recover",
+    "kafsim.cli.commands.device",
+    "kafsim.cli.commands.optimize_axis",
+    "kafsim.cli.commands.export_controller",
+    "kafsim.cli.commands.test",
+    "kafsim.cli.commands.sweep",
 ]
 
 

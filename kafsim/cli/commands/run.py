@@ -15,7 +15,7 @@ import warnings
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError, check_range
+from kafsim.errors import InputError, check_range
 
 __all__ = ["register"]
 
@@ -61,23 +61,26 @@ def _resolve(args):
     if args.duration is not None:
         check_range("--duration", args.duration, 0.0, 36000.0, lo_open=True, unit="s")
     if args.tick_us is not None:
-        from kafsim.orchestrator.errors import check_int
+        from kafsim.errors import check_int
         sc = sc.with_overrides(tick_us=check_int("--tick-us", args.tick_us, 100, 100000))
     if args.order:
         sc = sc.with_overrides(order=args.order)
     if args.no_quantisation:
         from kafsim.orchestrator.transforms import QuantisationConfig
         sc = sc.with_overrides(quantisation=QuantisationConfig(False, False, False, 0.0, sc.quantisation.seed))
-    if args.controller is not None and args.controller not in ("fmu", "emulator", "qemu") \
-            and not args.controller.startswith("serial:"):
-        raise InputError("--controller", args.controller, "fmu, emulator, qemu or serial:PORT[@BAUD]")
-    if args.controller is None:
+    if args.controller is not None:
+        from kafsim.orchestrator.scenario import check_controller_kind
+        check_controller_kind("--controller", args.controller)
+    from_scenario = args.controller is None
+    if from_scenario:
         args.controller = sc.controller_kind
     if getattr(args, "controller_fmu", None):
         from kafsim.orchestrator.session import check_controller_fmu
         check_controller_fmu(args.controller_fmu)
         if args.controller != "fmu":
-            raise InputError("--controller-fmu", args.controller_fmu, "used with --controller fmu (the default)")
+            raise InputError("--controller-fmu", args.controller_fmu, "used with the controller fmu",
+                             f"this session's controller is {args.controller}"
+                             + (f" ([scenario] controller of {sc.name})" if from_scenario else " (--controller)"))
     return sc
 
 
@@ -113,8 +116,9 @@ def _print_expectations(args, sc, res, summary):
 
 
 def run(args) -> int:
-    from kafsim.orchestrator.output import atomic_write_text, progress, save_figure
-    from kafsim.orchestrator.session import run_session, session_length_s, controller_parameters, summarise
+    from kafsim.terminal import atomic_write_text, progress, save_figure
+    from kafsim.orchestrator.session import session_length_s, controller_parameters, summarise
+    from kafsim.sessions import run_session
 
     sc = _resolve(args)
     with warnings.catch_warnings(record=True) as caught:
@@ -156,14 +160,14 @@ def _recorder(args, sc):
     if args.no_record:
         return None, None
     try:
-        from kafsim.orchestrator.recording_glue import open_recorder
+        from kafsim.sessions.recorder import open_recorder
     except ImportError:
         return None, None
     return open_recorder(args.record, sc, controller_fmu=getattr(args, "controller_fmu", None))
 
 
 def _print_report(res, summary):
-    from kafsim.orchestrator.output import print_table
+    from kafsim.terminal import print_table
     from kafsim.orchestrator.session import PAPER_RMS_BOUNDS_DEG, peak_currents
     rows = []
     currents = peak_currents(res)

@@ -4,10 +4,10 @@ This module is the ONE place of these numbers (docs/safety.md shows them, genera
 Three things are derived from it, so they cannot drift apart:
 
 * the controller's safety parameters (:func:`firmware_parameters`): the bounds the firmware's
-  motor-model check works with (``hw_bridge/firmware/controller_params.py`` takes its defaults
+  motor-model check works with (``fmus/controller/params.py`` takes its defaults
   from here), so every threshold is a documented worst case, not a value tuned on the plant;
 * the Monte Carlo blocks of ``scenarios/safety-*.toml`` (:func:`monte_carlo_block`, written by
-  ``python -m kafsim.hw_bridge.firmware.tolerance_model``; a test keeps the files current);
+  ``python -m kafsim.fmus.controller.tolerance_model``; a test keeps the files current);
 * the tolerance table of docs/safety.md (:func:`doc_table`).
 
 Every entry names its source: a datasheet table (cited by the table's name, as printed) or, where
@@ -365,7 +365,7 @@ def doc_table() -> str:
 REPO = Path(__file__).resolve().parents[2]
 #: the scenario files whose [sweep.monte_carlo] block is generated from this module
 SCENARIO_FILES = (REPO / "scenarios" / "safety-tolerance.toml", REPO / "scenarios" / "safety-faults.toml")
-MC_BEGIN = "# BEGIN GENERATED TOLERANCES (python -m kafsim.hw_bridge.firmware.tolerance_model)"
+MC_BEGIN = "# BEGIN GENERATED TOLERANCES (python -m kafsim.fmus.controller.tolerance_model)"
 MC_END = "# END GENERATED TOLERANCES"
 
 
@@ -398,14 +398,14 @@ def write_scenarios() -> list[Path]:
 
 
 def main(argv: list[str] | None = None) -> int:
-    ap = argparse.ArgumentParser(prog="python -m kafsim.hw_bridge.firmware.tolerance_model",
+    ap = argparse.ArgumentParser(prog="python -m kafsim.fmus.controller.tolerance_model",
                                  description="Write the Monte Carlo tolerance blocks of scenarios/safety-*.toml.")
     ap.add_argument("--check", action="store_true", help="only check that they are current (exit 1 if not)")
     args = ap.parse_args(argv)
     if args.check:
         stale = stale_scenarios()
         for p in stale:
-            print(f"stale: {p} (run python -m kafsim.hw_bridge.firmware.tolerance_model)", file=sys.stderr)
+            print(f"stale: {p} (run python -m kafsim.fmus.controller.tolerance_model)", file=sys.stderr)
         return 1 if stale else 0
     for p in write_scenarios():
         print(f"wrote {p}")

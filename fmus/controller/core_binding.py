@@ -1,7 +1,7 @@
 """ctypes binding of the C controller core (``core/kaf_ctrl.c``).
 
 Python (tests, CLI, benchmarks, the emulated board) runs the very same C code as the firmware
-and the controller FMU: :func:`library` compiles it once through :func:`kafsim.fmus.native.load_library`
+and the controller FMU: :func:`library` compiles it once through :func:`kafsim.native.load_library`
 (cached by content hash) and checks that the ctypes mirrors below match the C layout.
 
 The mirror of ``KafCtrlParams`` is generated from :data:`controller_params.PARAMS`, the table
@@ -23,15 +23,16 @@ import difflib
 import functools
 from pathlib import Path
 
-from kafsim.fmus.native import NativeBuildError, load_library
-from kafsim.orchestrator.errors import InputError, check_int
+from kafsim.native import NativeBuildError, load_library
+from kafsim.errors import InputError, check_int
 
-from .controller_params import BY_NAME, DEFAULTS, JOINTS, MODES, MOTORS, PARAMS, PRESETS
+from .params import BY_NAME, DEFAULTS, JOINTS, MODES, MOTORS, PARAMS, PRESETS
 
 __all__ = ["CORE_DIR", "SOURCES", "STATUS", "PHASE", "KafCtrlParams", "KafCtrlInputs",
            "KafCtrlOutputs", "CoreParamError", "library", "status_names", "trip_text", "ControllerCore"]
 
-CORE_DIR = Path(__file__).resolve().parent / "core"
+from . import CORE_DIR
+
 SOURCES = [CORE_DIR / "kaf_ctrl.c"]
 
 NJ, NM = len(JOINTS), len(MOTORS)
@@ -151,7 +152,7 @@ def _coerce(name: str, value):
         close = difflib.get_close_matches(name, BY_NAME, n=3)
         hint = f"did you mean {', '.join(close)}?" if close else None
         raise InputError(name, value, "a parameter of the controller core "
-                         "(hw_bridge/firmware/controller_params.py)", hint)
+                         "(fmus/controller/params.py)", hint)
     if p.ctype == "int32":
         if name == "mode" and isinstance(value, str):
             if value not in MODES:

@@ -24,7 +24,7 @@ import sys
 import time
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["register", "case_row", "write_rows", "WALL_COLUMNS"]
 
@@ -35,7 +35,7 @@ J4 = ("theta", "phi", "alpha", "psi")
 
 
 def register(sub):
-    from kafsim.orchestrator.commands.test import add_execution_options
+    from kafsim.cli.commands.test import add_execution_options
     p = sub.add_parser("sweep", help="run a scenario's [sweep] (factorial x Monte Carlo): one row per case",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("scenario", metavar="SCENARIO", help="a preset or a TOML file with [sweep]")
@@ -88,7 +88,7 @@ def _cell(v) -> str:
 
 def write_rows(path: Path, rows: list[dict]) -> None:
     """CSV or Parquet (by suffix), atomically."""
-    from kafsim.orchestrator.output import atomic_path, atomic_write_text
+    from kafsim.terminal import atomic_path, atomic_write_text
     cols = []
     for r in rows:
         cols += [k for k in r if k not in cols]
@@ -108,10 +108,10 @@ def write_rows(path: Path, rows: list[dict]) -> None:
 
 
 def run(args) -> int:
-    from kafsim.orchestrator.output import atomic_path, save_figure
-    from kafsim.orchestrator.runner import CaseProgress, CaseTask, Runner, fmu_set, parse_scheduler
+    from kafsim.terminal import atomic_path, save_figure
+    from kafsim.sessions.runner import CaseProgress, CaseTask, Runner, fmu_set, parse_scheduler
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.suite import case_slug, load_cases, make_tasks
+    from kafsim.sessions.suite import case_slug, load_cases, make_tasks
     out = Path(args.out)
     if out.suffix not in (".csv", ".parquet"):
         raise InputError("--out", args.out, "a FILE.csv or FILE.parquet")

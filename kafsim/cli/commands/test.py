@@ -20,7 +20,7 @@ import sys
 import time
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["register"]
 
@@ -50,9 +50,9 @@ def add_execution_options(p):
 
 
 def run(args) -> int:
-    from kafsim.orchestrator.output import atomic_write_text, print_table
-    from kafsim.orchestrator.runner import CaseProgress, Runner, fmu_set, parse_scheduler
-    from kafsim.orchestrator.suite import (discover, junit_xml, load_cases, make_tasks, table_rows,
+    from kafsim.terminal import atomic_write_text, print_table
+    from kafsim.sessions.runner import CaseProgress, Runner, fmu_set, parse_scheduler
+    from kafsim.sessions.suite import (discover, junit_xml, load_cases, make_tasks, table_rows,
                                            update_baselines, write_report)
     parse_scheduler(args.scheduler)
     if args.jobs is not None and args.jobs < 1:
@@ -81,7 +81,7 @@ def run(args) -> int:
         if args.report and not outcome.interrupted:
             again = [c for c in cases if c.key in results and not results[c.key].passed]
             if again:
-                from kafsim.orchestrator.runner import CaseTask
+                from kafsim.sessions.runner import CaseTask
                 progress = CaseProgress("recording the failed cases", len(again), args.quiet)
                 try:
                     rec = runner.run([CaseTask(c.case, fmus, [], record=True, key=c.key) for c in again], progress)

@@ -1,7 +1,7 @@
 """The runner: many cases (sessions) at once, on every core or on a Dask cluster.
 
 Used by ``kafsim test`` and ``kafsim sweep`` alike. A case runs in a worker through the one
-session function, :func:`kafsim.orchestrator.session.run_session`, then
+session function, :func:`kafsim.sessions.run_session`, then
 :func:`~kafsim.orchestrator.session.summarise` and its assessments; what comes back is a small
 :class:`CaseResult` (the summary and the verdicts, no time series).
 
@@ -38,7 +38,7 @@ from concurrent.futures import FIRST_COMPLETED, wait
 from dataclasses import dataclass, field
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError, KafsimError
+from kafsim.errors import InputError, KafsimError
 
 __all__ = ["FmuSet", "CaseTask", "CaseResult", "Runner", "fmu_set", "run_case", "parse_scheduler", "MAX_ATTEMPTS"]
 
@@ -84,7 +84,7 @@ def worker_fmu_dir(fmus: FmuSet, blobs: dict | None = None) -> Path:
     d = _WORKER_FMU_DIRS.get(fmus.key)
     if d is not None:
         return d
-    from kafsim.fmus.native import cache_dir
+    from kafsim.native import cache_dir
     d = cache_dir() / "fmus-by-hash" / fmus.key
     if not all((d / n).is_file() and _sha256((d / n).read_bytes()) == h for n, h in fmus.hashes):
         d.parent.mkdir(parents=True, exist_ok=True)
@@ -193,7 +193,8 @@ def _worker_init():
 
 def run_case(task: CaseTask, blobs: dict | None = None) -> CaseResult:
     """Run one case in this process (what every worker calls)."""
-    from kafsim.orchestrator.session import run_session, summarise
+    from kafsim.orchestrator.session import summarise
+    from kafsim.sessions import run_session
     t0 = time.perf_counter()
     case = task.case
     out = CaseResult(task.key, worker=_worker_name(), attempts=task.attempt + 1)
@@ -203,7 +204,7 @@ def run_case(task: CaseTask, blobs: dict | None = None) -> CaseResult:
         sc = case.scenario
         recorder = rec_path = None
         if task.record:
-            from kafsim.orchestrator.recording_glue import open_recorder
+            from kafsim.sessions.recorder import open_recorder
             tmpdir = tempfile.mkdtemp(prefix="kafsim-case-")
             recorder, rec_path = open_recorder(Path(tmpdir) / f"{sc.name}_case{case.index}.mcap", sc,
                                               fmu_dir=fmu_dir)
@@ -286,7 +287,7 @@ class _ProcessPool:
         import multiprocessing as mp
         from concurrent.futures import ProcessPoolExecutor
         ctx = mp.get_context("forkserver")
-        ctx.set_forkserver_preload(["kafsim.orchestrator.runner", "kafsim.orchestrator.session",
+        ctx.set_forkserver_preload(["kafsim.sessions.runner", "kafsim.sessions", "kafsim.orchestrator.session",
                                     "kafsim.orchestrator.assessments", "fmpy"])
         self.pool = ProcessPoolExecutor(self.jobs, mp_context=ctx, initializer=_worker_init)
 
