@@ -102,8 +102,8 @@ def test_each_junit_suite_counts_only_its_own_failures_and_errors():
 
     from lxml import etree
 
-    from kafsim.orchestrator.runner import CaseResult
-    from kafsim.orchestrator.suite import SuiteCase, junit_xml
+    from kafsim.sessions.runner import CaseResult
+    from kafsim.sessions.suite import SuiteCase, junit_xml
 
     def case(source, key, name):
         sc = SimpleNamespace(scenario=SimpleNamespace(name=name), index=key, label="", from_sweep=False,
@@ -368,7 +368,7 @@ class _KillsItsWorker:
 def test_a_case_that_always_kills_its_worker_runs_exactly_max_attempts_times(tmp_path):
     from types import SimpleNamespace
 
-    from kafsim.orchestrator.runner import MAX_ATTEMPTS, CaseTask, Runner
+    from kafsim.sessions.runner import MAX_ATTEMPTS, CaseTask, Runner
     assert MAX_ATTEMPTS == 3
     log = tmp_path / "attempts.log"
     task = CaseTask(case=SimpleNamespace(index=0), fmus=None, assessments=[_KillsItsWorker(log)])
