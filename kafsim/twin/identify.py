@@ -48,7 +48,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError, KafsimError
+from kafsim.errors import InputError, KafsimError
 
 __all__ = ["SEGMENT_S", "BURN_IN", "RATE_WINDOW", "CHANNELS", "parameter_table", "check_parameters",
            "SessionData", "load_session", "Evaluator", "FitResult", "identify", "validate", "replay_session",
@@ -464,10 +464,10 @@ def sensor_sigma(sess: SessionData) -> np.ndarray:
 # ------------------------------------------------------------------ parallel evaluations on the runner
 class Evaluator:
     """Residual vectors of many parameter sets, the sessions' segments spread over the runner's workers
-    (``kafsim.orchestrator.runner.Runner``: in this process, a local process pool or Dask)."""
+    (``kafsim.sessions.runner.Runner``: in this process, a local process pool or Dask)."""
 
     def __init__(self, sessions: list[SessionData], jobs: int | None = None, scheduler: str | None = None):
-        from kafsim.orchestrator.runner import FmuSet, Runner, parse_scheduler
+        from kafsim.sessions.runner import FmuSet, Runner, parse_scheduler
         self.sessions = sessions
         self.payloads = [_segment_payloads(s) for s in sessions]
         self.sigmas = [sensor_sigma(s) for s in sessions]
@@ -487,7 +487,7 @@ class Evaluator:
         self.close()
 
     def _map(self, tasks):
-        from kafsim.orchestrator import runner as rn
+        from kafsim.sessions import runner as rn
         if len(tasks) == 1 or self.workers == 1:
             return [_segment_task(t) for t in tasks]
         backend = self.runner._get(len(tasks))
@@ -894,13 +894,13 @@ def fitted_toml(fit: FitResult) -> str:
 
 
 def write_fitted(fit: FitResult, path) -> None:
-    from kafsim.orchestrator.output import atomic_write_text
+    from kafsim.terminal import atomic_write_text
     atomic_write_text(path, fitted_toml(fit))
 
 
 def write_report(fit: FitResult, out_dir) -> list[Path]:
     """Plots: recorded against fitted (encoder angles, currents), residuals, the correlation matrix."""
-    from kafsim.orchestrator.output import save_figure
+    from kafsim.terminal import save_figure
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
     files = []

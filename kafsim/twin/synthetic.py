@@ -47,9 +47,9 @@ def _v(v):
 
 def make_recording(path, text: str, fmu_dir=None) -> Path:
     """Run the scenario ``text`` with the MCAP recorder into ``path``; returns the path."""
-    from kafsim.orchestrator.recording_glue import open_recorder
+    from kafsim.sessions.recorder import open_recorder
     from kafsim.orchestrator.scenario import parse_scenario
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     path = Path(path)
     sc = parse_scenario(text, path.stem, None)
     sc.path = None

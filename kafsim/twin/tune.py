@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["PENALTY", "parse_vary", "TuneResult", "tune", "gains_toml", "write_report"]
 
@@ -145,7 +145,7 @@ class _Population:
     def evaluate(self, xs) -> list[tuple[float, list]]:
         """Objective and per-case (metric, passed, failures) of each candidate (None: the scenario as is)."""
         from kafsim.orchestrator.assessments import summary_value
-        from kafsim.orchestrator.runner import CaseTask
+        from kafsim.sessions.runner import CaseTask
         tasks = []
         n = len(self.cases)
         for ci, x in enumerate(xs):
@@ -200,7 +200,7 @@ def tune(sc, vary, metric: str, aggregate: str = "worst", budget: int = 60, seed
          jobs=None, scheduler=None, progress=None) -> TuneResult:
     """Tune ``vary`` [(key, lo, hi)] for scenario ``sc``'s population; at most ``budget`` candidates."""
     from scipy.optimize import differential_evolution
-    from kafsim.orchestrator.runner import Runner, fmu_set
+    from kafsim.sessions.runner import Runner, fmu_set
     _check_metric(metric, sc)
     if aggregate not in ("worst", "mean"):
         raise InputError("aggregate", aggregate, "worst or mean")
@@ -275,7 +275,7 @@ def gains_toml(r: TuneResult) -> str:
 
 
 def write_report(r: TuneResult, out_dir) -> list[Path]:
-    from kafsim.orchestrator.output import save_figure
+    from kafsim.terminal import save_figure
     d = Path(out_dir)
     d.mkdir(parents=True, exist_ok=True)
 

@@ -21,7 +21,7 @@ import argparse
 import math
 import sys
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["register"]
 
@@ -44,7 +44,7 @@ def register(sub):
 
 
 def run(args) -> int:
-    from kafsim.orchestrator.runner import parse_scheduler
+    from kafsim.sessions.runner import parse_scheduler
     from kafsim.twin import identify as idf
     names = idf.check_parameters(args.params.split(","))
     if not args.out.endswith(".toml"):

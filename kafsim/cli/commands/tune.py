@@ -18,7 +18,7 @@ from __future__ import annotations
 import argparse
 import sys
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 
 __all__ = ["register"]
 
@@ -45,8 +45,8 @@ def register(sub):
 
 
 def run(args) -> int:
-    from kafsim.orchestrator.output import atomic_write_text
-    from kafsim.orchestrator.runner import parse_scheduler
+    from kafsim.terminal import atomic_write_text
+    from kafsim.sessions.runner import parse_scheduler
     from kafsim.orchestrator.scenario import load_scenario
     from kafsim.twin import tune as tn
     if not args.out.endswith(".toml"):
