@@ -138,3 +138,12 @@ def test_real_board_recording_runs_through_the_same_path(tmp_path):
     rec = make_recording(tmp_path / "hil.mcap", text)
     fit = idf.identify([rec], ["R_theta"], jobs=1)
     assert math.isfinite(fit.x[0]) and abs(fit.x[0] / TRUE["R_theta"] - 1) < 0.05
+
+
+def test_the_fit_does_not_depend_on_where_it_ran(recordings):
+    """In this process, and on a Dask LocalCluster of 2 workers: the same estimates, bit for bit."""
+    pytest.importorskip("distributed")
+    from kafsim.twin import identify as idf
+    a = idf.identify([recordings[0]], ["R_theta", "tau_c_theta"], jobs=1)
+    b = idf.identify([recordings[0]], ["R_theta", "tau_c_theta"], scheduler="local:2")
+    assert list(a.x) == list(b.x) and list(a.stderr) == list(b.stderr)

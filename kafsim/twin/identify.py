@@ -472,7 +472,10 @@ class Evaluator:
         self.payloads = [_segment_payloads(s) for s in sessions]
         self.sigmas = [sensor_sigma(s) for s in sessions]
         sched = parse_scheduler(scheduler)
-        self.runner = Runner(FmuSet((), ""), jobs, scheduler)
+        class _NoFmus(FmuSet):         # the replay needs no FMUs; Dask's broadcast wants one blob
+            def blobs(self):
+                return {"none": b""}
+        self.runner = Runner(_NoFmus((), ""), jobs, scheduler)
         self.workers = sched[1] if sched and sched[0] == "local" else (8 if sched else self.runner.jobs)
         self.evaluations = 0
         self.wall_s = 0.0
