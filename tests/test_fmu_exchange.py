@@ -129,7 +129,8 @@ def test_controller_final_partial_step_holds_the_outputs(fmus):
 
 
 @pytest.mark.parametrize("t,h,why", [(0.0, 0.0005, "required step is 0.001 s"),
-                                     (0.0, 0.002, "required step is 0.001 s"),
+                                     (0.0, 0.0015, "required step is 0.001 s (parameter tick_s) or an integer multiple"),
+                                     (0.0, 0.0640005, "required step is 0.001 s (parameter tick_s) or an integer multiple"),
                                      (0.0005, 0.001, "currentCommunicationPoint = 0.0005 s is not allowed")])
 def test_controller_refuses_steps_off_its_grid(fmus, t, h, why):
     from fmpy.fmi1 import FMICallException
@@ -165,3 +166,126 @@ def test_model_description_a_recipient_trusts(fmus, mid):
     assert root.get("copyright") and root.get("license", "").startswith("MIT")
     for sv in root.find("ModelVariables"):
         assert f"<code>{sv.get('name')}</code>" in doc, sv.get("name")
+
+
+# ---- issue 22, point 7: a step that is an integer multiple of the tick runs that many ticks ----
+
+def _slave(path, mid, stop):
+    """A controller FMU (KafController or an exported one: the same interface) ready to step."""
+    from kafsim.orchestrator.fmu_slave import _callbacks
+    md = read_model_description(str(path))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    s = FMU2Slave(guid=md.guid, unzipDirectory=__import__("fmpy").extract(str(path)), modelIdentifier=mid,
+                  instanceName="c")
+    log = []
+    s._cb = _callbacks(lambda c, i, st, cat, msg: log.append(msg.decode()))
+    s.instantiate(callbacks=s._cb)
+    s.setupExperiment(startTime=0.0, stopTime=stop)
+    s.enterInitializationMode()
+    for name in ("check_tracking", "check_encoder_stuck", "check_session_rom"):
+        s.setInteger([vr[name]], [0])     # the inputs below are no physical leg
+    s.exitInitializationMode()
+    return s, vr, log
+
+
+def _blocks(s, vr, n, blocks, multi):
+    """Blocks of n ticks with the inputs held; one n-tick step (multi) or n single steps. All outputs
+    after each block."""
+    enc = [vr[f"encoder_count_{j}"] for j in ("theta", "phi", "alpha", "psi")]
+    reals = [vr[f"ref_{j}"] for j in ("theta", "phi", "alpha", "psi")] + \
+        [vr[f"torque_est_{j}"] for j in ("theta", "phi", "alpha")]
+    ints = [vr[f"pwm_{j}"] for j in ("theta", "phi", "alpha")] + [vr["status"], vr["phase"], vr["cycle"]]
+    out = []
+    for b in range(blocks):
+        s.setInteger(enc, [min(b * n, 300) // 3, min(b * n, 300), (b * n) % 7, 0])
+        if multi:
+            s.doStep(b * n * 1e-3, n * 1e-3)
+        else:
+            for i in range(n):
+                s.doStep((b * n + i) * 1e-3, 1e-3)
+        out.append(s.getReal(reals) + s.getInteger(ints))
+    return out
+
+
+def _check_multi_tick_is_n_single_ticks(path, mid, n, stop):
+    blocks = int(stop / (n * 1e-3) + 1e-9)
+    a, avr, alog = _slave(path, mid, stop)
+    multi = _blocks(a, avr, n, blocks, multi=True)
+    assert a.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(blocks * n * 1e-3, abs=1e-9)
+    a.freeInstance()
+    b, bvr, _ = _slave(path, mid, stop)
+    single = _blocks(b, bvr, n, blocks, multi=False)
+    b.freeInstance()
+    assert multi == single, (n, alog[-3:])          # bit-identical: the same ticks
+    assert len({o[0] for o in multi}) > blocks // 2     # the reference moved: the law really ran
+
+
+@pytest.mark.parametrize("n", [2, 7, 64, 120, 200])
+def test_controller_multi_tick_step_is_n_single_ticks_bit_for_bit(fmus, n):
+    """0.064 s (fmpy's default step), 0.12 s (fmuCheck's stop/500), 0.2 s (fmpy.ssp's stop/100 for 20 s)."""
+    _check_multi_tick_is_n_single_ticks(fmus["KafController"], "KafController", n, 2.4 if n < 100 else 4.0)
+
+
+def test_controller_multi_tick_final_step_to_an_off_grid_stop_time(fmus):
+    """A last step of 2.5 ticks to stopTime: 2 ticks, then time reaches stopTime without a tick."""
+    stop = 0.0525
+    a, vr, _ = _slave(fmus["KafController"], "KafController", stop)
+    a.doStep(0.0, 0.05)
+    a.doStep(0.05, 0.0025)
+    assert a.getRealStatus(fmi2LastSuccessfulTime) == pytest.approx(stop, abs=1e-12)
+    ra = a.getReal([vr["ref_theta"]])
+    b, _, _ = _slave(fmus["KafController"], "KafController", stop)
+    for k in range(52):
+        b.doStep(k * 1e-3, 1e-3)
+    assert ra == b.getReal([vr["ref_theta"]])        # 52 ticks, not 53
+    b.doStep(0.052, 0.0005)
+    assert ra == b.getReal([vr["ref_theta"]])
+    a.freeInstance()
+    b.freeInstance()
+
+
+def test_fmpy_simulate_runs_the_controller_with_its_default_step(fmus, tmp_path):
+    """`fmpy simulate KafController.fmu` with no options: 0.064 s steps = 64 ticks each, to 60 s."""
+    import subprocess
+    import sys
+    out = tmp_path / "c.csv"
+    from pathlib import Path
+    proc = subprocess.run([str(Path(sys.executable).with_name("fmpy")), "simulate", str(fmus["KafController"]),
+                           "--output-file", str(out)], capture_output=True, text=True, timeout=300)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    t = np.loadtxt(out, delimiter=",", skiprows=1, usecols=0)
+    assert np.allclose(np.diff(t), 0.064) and t[-1] == pytest.approx(59.968)
+
+
+def _fmucheck():
+    import os
+    import shutil
+    exe = os.environ.get("KAFSIM_FMUCHECK") or shutil.which("fmuCheck.linux64")
+    if not exe:
+        pytest.skip("the FMU Compliance Checker (fmuCheck.linux64) is not on PATH (nor KAFSIM_FMUCHECK); it "
+                    "is no Debian or PyPI package: build it from modelica-tools/FMUComplianceChecker")
+    return exe
+
+
+def test_fmu_compliance_checker_runs_the_controller_with_its_default_step(fmus, tmp_path):
+    """`fmuCheck.linux64 KafController.fmu`: its default step is stop time / 500 = 0.12 s (120 ticks)."""
+    import subprocess
+    exe = _fmucheck()
+    out = tmp_path / "check.csv"
+    proc = subprocess.run([exe, "-o", str(out), str(fmus["KafController"])], capture_output=True, text=True,
+                          timeout=300)
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "Simulation finished successfully" in proc.stderr and "\t0 Error(s)" in proc.stderr, proc.stderr[-3000:]
+    t = np.loadtxt(out, delimiter=",", skiprows=1, usecols=0)
+    # (the checker writes a row per output interval and skips one now and then: steps are multiples of 0.12 s)
+    steps = np.diff(t) / 0.12
+    assert len(t) > 490 and t[-1] >= 60.0 - 1e-9 and np.allclose(steps, np.rint(steps)) and np.rint(np.median(steps)) == 1
+
+
+def test_fmpy_ssp_runs_the_rig_with_its_default_step(fmus):
+    """`simulate_ssp(KafRig.ssp, stop_time=20)` with no step size: fmpy.ssp takes stop/100 = 0.2 s, i.e. the
+    controller runs 200 ticks per step with the plant's encoders held (and the plant 0.2 s with the duty held)."""
+    from fmpy.ssp.simulation import simulate_ssp
+    res = simulate_ssp(str(fmus["KafRig"]), stop_time=20.0)
+    assert np.allclose(np.diff(res["time"]), 0.2) and res["time"][-1] >= 20.0 - 0.2 - 1e-9, res["time"][-3:]
+    assert np.isfinite(res["plant.encoder_shaft_theta"]).all()

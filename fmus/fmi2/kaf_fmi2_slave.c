@@ -705,30 +705,41 @@ fmi2Status fmi2GetRealOutputDerivatives(fmi2Component comp, const fmi2ValueRefer
     return kaf_fail(c, "fmi2GetRealOutputDerivatives: not supported (maxOutputDerivativeOrder=0)");
 }
 
-/* fmi2DoStep of an FMU on a tick grid. Accepted: a step that ends on the next tick (within
- * kaf_grid_tol): the model steps once; a step that ends where the FMU already is (a master's
- * rounding, e.g. a 1e-13 s step): nothing to do; and the final partial step that ends at stopTime:
- * time advances to stopTime, the model is not stepped (its outputs hold). Everything else is
- * refused, naming the step the FMU needs. *tick_step is set to 1 when the model must step. */
-static fmi2Status kaf_tick_step(KafInstance *c, double ccp, double h, double tick, int *tick_step) {
+/* fmi2DoStep of an FMU on a tick grid. Accepted: a step that ends on a tick of the grid
+ * t0 + K*tick, K > k (within kaf_grid_tol, a few millionths of a tick): the model steps K - k times
+ * with the inputs held (one step or an integer multiple of the tick, as fixed-step exports from
+ * Simulink do); a step that ends where the FMU already is (a master's rounding, e.g. a 1e-13 s
+ * step): nothing to do; and the final step that ends at stopTime off the grid: the model steps over
+ * the whole ticks before stopTime, then time advances to stopTime without a tick (its outputs hold).
+ * Everything else is refused, naming the step the FMU needs. *n_ticks is set to the number of
+ * model steps, *to_stop to 1 when the step ends at stopTime off the grid. */
+static fmi2Status kaf_tick_step(KafInstance *c, double ccp, double h, double tick, long long *n_ticks,
+                                int *to_stop) {
     char b1[40], b2[40], b3[40], b4[40];
     double t = kaf_now(c), next = c->s.t0 + (double)(c->s.k + 1) * tick, end = ccp + h;
-    double tol = kaf_grid_tol(tick, end);
-    *tick_step = 0;
-    if (!c->s.at_stop && fabs(end - next) <= tol) {
-        *tick_step = 1;
-        return fmi2OK;
+    double tol = kaf_grid_tol(tick, end), q = (end - c->s.t0) / tick;
+    long long K;
+    *n_ticks = 0;
+    *to_stop = 0;
+    if (!c->s.at_stop && q < 9e15) {
+        K = (long long)floor(q + 0.5);    /* the nearest tick of the grid */
+        if (K > c->s.k && fabs(end - (c->s.t0 + (double)K * tick)) <= tol) {
+            *n_ticks = K - c->s.k;
+            return fmi2OK;
+        }
     }
     if (fabs(end - t) <= tol) return fmi2OK; /* zero-length step (rounding of the master's time) */
-    if (!c->s.at_stop && c->s.stop_defined && fabs(end - c->s.stop_time) <= tol && end < next) {
-        c->s.at_stop = 1;                     /* the final partial step: time reaches stopTime */
-        c->s.time = c->s.stop_time;
+    if (!c->s.at_stop && c->s.stop_defined && fabs(end - c->s.stop_time) <= tol && end > t) {
+        K = (long long)floor(q);           /* the last whole tick before stopTime */
+        *n_ticks = K > c->s.k ? K - c->s.k : 0;
+        *to_stop = 1;                      /* then the final partial step: time reaches stopTime */
         return fmi2OK;
     }
     snprintf(b4, sizeof b4, "%.2g", tol);
     return kaf_fail(c, "fmi2DoStep: communicationStepSize = %s s is not allowed: %s advances on a fixed "
                        "tick (canHandleVariableCommunicationStepSize=false); the required step is %s s "
-                       "(%s), ending at the next tick t = %s s within %s s%s",
+                       "(%s) or an integer multiple of it, ending on the tick grid (next tick t = %s s) "
+                       "within %s s%s",
                     kaf_num(b1, sizeof b1, h), KAF_MODEL_IDENTIFIER, kaf_num(b2, sizeof b2, tick),
 #ifdef KAF_TICK_FIELD
                     "parameter " KAF_STRINGIFY(KAF_TICK_FIELD),
@@ -736,14 +747,15 @@ static fmi2Status kaf_tick_step(KafInstance *c, double ccp, double h, double tic
                     "the FMU's fixed step",
 #endif
                     kaf_num(b3, sizeof b3, next), b4,
-                    c->s.stop_defined ? ", or a final partial step ending at stopTime" : "");
+                    c->s.stop_defined ? ", or a final step ending at stopTime" : "");
 }
 
 fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                       fmi2Real communicationStepSize, fmi2Boolean noSetFMUStatePriorToCurrentPoint) {
     char b1[40], b2[40], b3[40];
     double t, h = communicationStepSize, tol, tick;
-    int rc, tick_step = 1;
+    long long i, n_ticks = 1;
+    int rc, to_stop = 0;
     fmi2Status status;
     KAF_ENTER("fmi2DoStep", ST_STEP_COMPLETE);
     (void)noSetFMUStatePriorToCurrentPoint;
@@ -767,47 +779,54 @@ fmi2Status fmi2DoStep(fmi2Component comp, fmi2Real currentCommunicationPoint,
                         kaf_num(b1, sizeof b1, t), kaf_num(b2, sizeof b2, h),
                         kaf_num(b3, sizeof b3, c->s.stop_time));
     if (tick > 0.0) {
-        if (kaf_tick_step(c, currentCommunicationPoint, h, tick, &tick_step) != fmi2OK) return fmi2Error;
-        if (!tick_step) {
-            c->s.last_successful_time = kaf_now(c);
-            return fmi2OK;
-        }
+        if (kaf_tick_step(c, currentCommunicationPoint, h, tick, &n_ticks, &to_stop) != fmi2OK)
+            return fmi2Error;
         h = tick;
     }
-    c->msg[0] = '\0';
-    rc = model_do_step(&c->s.m, t, h, c->msg, sizeof c->msg);
-    switch (rc) {
-    case KAF_STEP_OK:
-    case KAF_STEP_EVENT:
-    case KAF_STEP_WARNING:
-        c->s.k++;
-        c->s.time = tick > 0.0 ? kaf_now(c) : currentCommunicationPoint + h;
-        c->s.last_successful_time = kaf_now(c);
-        status = fmi2OK;
-        if (rc == KAF_STEP_WARNING) {
-            kaf_log(c, fmi2Warning, LOG_WARNING, "fmi2DoStep at t = %s s: %s",
+    status = fmi2OK;
+    /* n_ticks model steps with the inputs held (1 for a variable-step FMU) */
+    for (i = 0; i < n_ticks; i++) {
+        t = kaf_now(c);
+        c->msg[0] = '\0';
+        rc = model_do_step(&c->s.m, t, h, c->msg, sizeof c->msg);
+        switch (rc) {
+        case KAF_STEP_OK:
+        case KAF_STEP_EVENT:
+        case KAF_STEP_WARNING:
+            c->s.k++;
+            c->s.time = tick > 0.0 ? kaf_now(c) : currentCommunicationPoint + h;
+            c->s.last_successful_time = kaf_now(c);
+            if (rc == KAF_STEP_WARNING) {
+                kaf_log(c, fmi2Warning, LOG_WARNING, "fmi2DoStep at t = %s s: %s",
+                        kaf_num(b1, sizeof b1, t), c->msg[0] ? c->msg : "(no message)");
+                status = fmi2Warning;
+            } else if (rc == KAF_STEP_EVENT) {
+                kaf_log(c, fmi2Warning, LOG_WARNING, "fmi2DoStep at t = %s s: %s",
+                        kaf_num(b1, sizeof b1, t), c->msg[0] ? c->msg : "(no message)");
+            }
+            if (kaf_check_outputs(c, &c->s.m, "fmi2DoStep", kaf_now(c)) != fmi2OK) return fmi2Error;
+            break;
+        case KAF_STEP_DISCARD:
+            kaf_log(c, fmi2Discard, LOG_DISCARD, "fmi2DoStep at t = %s s discarded: %s",
                     kaf_num(b1, sizeof b1, t), c->msg[0] ? c->msg : "(no message)");
-            status = fmi2Warning;
-        } else if (rc == KAF_STEP_EVENT) {
-            kaf_log(c, fmi2Warning, LOG_WARNING, "fmi2DoStep at t = %s s: %s",
-                    kaf_num(b1, sizeof b1, t), c->msg[0] ? c->msg : "(no message)");
+            c->s.last_successful_time = t;
+            c->s.state = ST_STEP_FAILED;
+            return fmi2Discard;
+        case KAF_STEP_ERROR:
+            return kaf_fail(c, "fmi2DoStep at t = %s s: %s", kaf_num(b1, sizeof b1, t),
+                            c->msg[0] ? c->msg : "model_do_step failed without a message");
+        default:
+            return kaf_fail(c, "fmi2DoStep at t = %s s: model_do_step returned %d, which is not one "
+                               "of 0 (ok), 1 (warning), 2 (error), 3 (discard), 4 (event)",
+                            kaf_num(b1, sizeof b1, t), rc);
         }
-        if (kaf_check_outputs(c, &c->s.m, "fmi2DoStep", kaf_now(c)) != fmi2OK) return fmi2Error;
-        return status;
-    case KAF_STEP_DISCARD:
-        kaf_log(c, fmi2Discard, LOG_DISCARD, "fmi2DoStep at t = %s s discarded: %s",
-                kaf_num(b1, sizeof b1, t), c->msg[0] ? c->msg : "(no message)");
-        c->s.last_successful_time = t;
-        c->s.state = ST_STEP_FAILED;
-        return fmi2Discard;
-    case KAF_STEP_ERROR:
-        return kaf_fail(c, "fmi2DoStep at t = %s s: %s", kaf_num(b1, sizeof b1, t),
-                        c->msg[0] ? c->msg : "model_do_step failed without a message");
-    default:
-        return kaf_fail(c, "fmi2DoStep at t = %s s: model_do_step returned %d, which is not one "
-                           "of 0 (ok), 1 (warning), 2 (error), 3 (discard), 4 (event)",
-                        kaf_num(b1, sizeof b1, t), rc);
     }
+    if (to_stop) {                /* the final partial step: time reaches stopTime, no tick */
+        c->s.at_stop = 1;
+        c->s.time = c->s.stop_time;
+    }
+    c->s.last_successful_time = kaf_now(c);
+    return status;
 }
 
 fmi2Status fmi2CancelStep(fmi2Component comp) {
