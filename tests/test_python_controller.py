@@ -90,3 +90,41 @@ def test_export_names_the_class_it_needs(tmp_path):
     assert_clean_input_error(proc, "--class", "A, B")
     proc = kafsim("export-controller", src, "--class", "C", "--out", tmp_path / "o")
     assert_clean_input_error(proc, "--class", "C")
+
+
+# ---- issue 22, points 4 and 7: the exported controller at any tool's default step, and no silent failure ----
+
+@pytest.mark.parametrize("n", [64, 200])
+def test_exported_controller_multi_tick_step_is_n_single_ticks_bit_for_bit(py_fmu, n):
+    from tests.test_fmu_exchange import _check_multi_tick_is_n_single_ticks
+    _check_multi_tick_is_n_single_ticks(py_fmu, "PiController", n, 2.0)
+
+
+def _fmpy_cli(*args):
+    import subprocess
+    import sys
+    from pathlib import Path
+    return subprocess.run([str(Path(sys.executable).with_name("fmpy")), *map(str, args)], capture_output=True,
+                          text=True, timeout=600)
+
+
+def test_fmpy_simulate_runs_the_exported_controller_with_its_default_step(py_fmu, tmp_path):
+    """`fmpy simulate PiController.fmu` with no options: 0.064 s steps (64 ticks each) to 60 s; it exited 0
+    with a two-row CSV before (a silent Discard at the first step)."""
+    out = tmp_path / "pi.csv"
+    proc = _fmpy_cli("simulate", py_fmu, "--output-file", out)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    t = np.loadtxt(out, delimiter=",", skiprows=1, usecols=0)
+    assert np.allclose(np.diff(t), 0.064) and t[-1] == pytest.approx(59.968)
+
+
+def test_exported_controller_refuses_an_off_grid_step_loudly(py_fmu, tmp_path):
+    """A step that is no multiple of the tick: the reason on the host's stderr (pythonfmu passes FMI log
+    messages only with logging on) and a failed fmi2DoStep (fmi2Fatal: pythonfmu 0.7 maps a Python exception
+    to Fatal and has no way to return Error from do_step), so the master stops with a non-zero exit."""
+    proc = _fmpy_cli("simulate", py_fmu, "--output-interval", "0.0015", "--stop-time", "1",
+                     "--output-file", tmp_path / "x.csv")
+    assert proc.returncode != 0
+    assert ("PiController: fmi2DoStep: communicationStepSize = 0.0015 s is not allowed: the required step is "
+            "0.001 s (parameter tick_s) or an integer multiple of it") in proc.stderr, proc.stderr[-2000:]
+    assert "fmi2DoStep failed" in proc.stderr
