@@ -15,7 +15,7 @@ from xml.sax.saxutils import quoteattr
 
 from kafsim.fmus.native import CACHE_DIR
 
-__all__ = ["DEFAULT_OUT", "COMPONENTS", "CONNECTIONS", "OMS_NAMESPACE", "specs", "build_all", "ssd_xml", "write_ssp"]
+__all__ = ["DEFAULT_OUT", "COMPONENTS", "CONNECTIONS", "OMS_NAMESPACE", "OSP_NAMESPACE", "specs", "build_all", "ssd_xml", "write_ssp"]
 
 #: where ``kafsim build-fmus`` and every session put the FMUs unless told otherwise (``--out``)
 DEFAULT_OUT = CACHE_DIR / "fmus"
@@ -73,6 +73,11 @@ def _units_xml(units, prefix: str, indent: str) -> list[str]:
 #: an SSP 1.0 ``ssc:Annotation`` of type org.openmodelica declaring the system weakly coupled with a
 #: fixed-step master at the firmware tick. The standard allows vendor annotations; others ignore it.
 OMS_NAMESPACE = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/master/schema/oms.xsd"
+#: libcosim (libcosimpy ``CosimExecution.from_ssp_file`` without a step size) reads its base step only from
+#: an ``osp:FixedStepAlgorithm baseStepSize`` annotation (type com.opensimulationplatform) in
+#: ``ssd:DefaultExperiment``; without it the process ended with a segmentation fault (issue 22). libcosim
+#: matches the element names with their ``osp:`` prefix.
+OSP_NAMESPACE = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
 
 def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, step: float = 1e-3) -> str:
@@ -84,7 +89,7 @@ def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, 
              '<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"',
              '    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"',
              '    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"',
-             f'    xmlns:oms="{OMS_NAMESPACE}"',
+             f'    xmlns:oms="{OMS_NAMESPACE}" xmlns:osp="{OSP_NAMESPACE}"',
              f'    version="1.0" name="KafRig" generationTool={quoteattr(GENERATOR)}',
              f'    copyright={quoteattr(COPYRIGHT)} license={quoteattr(LICENSE)}>',
              '  <ssd:System name="KafRig" description="4-DOF knee and ankle-foot rehabilitation robot, '
@@ -126,7 +131,17 @@ def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, 
               'absoluteTolerance="0.0001" relativeTolerance="0.0001"/>',
               "          </oms:SimulationInformation>", "        </oms:Annotations>", "      </ssc:Annotation>",
               "    </ssd:Annotations>", "  </ssd:System>", *_units_xml(units, "ssd", "  "),
-              f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop_time!r}"/>',
+              f'  <ssd:DefaultExperiment startTime="0.0" stopTime="{stop_time!r}">',
+              # the base step for libcosim (OSP), and OMSimulator's own experiment annotation: without one
+              # it warns "Wrong/deprecated content detected but successfully loaded"
+              "    <ssd:Annotations>", '      <ssc:Annotation type="com.opensimulationplatform">',
+              "        <osp:Algorithm>", f'          <osp:FixedStepAlgorithm baseStepSize="{step!r}"/>',
+              "        </osp:Algorithm>", "      </ssc:Annotation>", '      <ssc:Annotation type="org.openmodelica">',
+              "        <oms:Annotations>",
+              '          <oms:SimulationInformation resultFile="KafRig_res.mat" loggingInterval="0.0" '
+              'bufferSize="10" signalFilter="resultFile"/>',
+              "        </oms:Annotations>", "      </ssc:Annotation>", "    </ssd:Annotations>",
+              "  </ssd:DefaultExperiment>",
               "</ssd:SystemStructureDescription>", ""]
     return "\n".join(lines)
 

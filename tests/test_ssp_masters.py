@@ -110,3 +110,45 @@ def test_ssd_is_standard_conforming_with_units_and_the_omsimulator_annotation(ss
                        "oms:SimulationInformation/oms:FixedStepMaster", ns)
     assert master is not None and float(master.get("stepSize")) == 1e-3
     assert root.get("license", "").startswith("MIT") and root.get("copyright")
+
+
+_LIBCOSIM_DEFAULT = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+log_output_level(CosimLogLevel.ERROR)
+ex = CosimExecution.from_ssp_file(sys.argv[1])      # no step size: the SSD's osp:FixedStepAlgorithm
+ex.step()
+first = ex.status().current_time
+assert ex.simulate_until(target_time=2_000_000_000)
+print("first_step_ns", first, "t_ns", ex.status().current_time)
+"""
+
+
+def test_libcosim_runs_the_ssp_with_no_step_size(ssp):
+    """libcosimpy's CosimExecution.from_ssp_file(path) with no step size takes the base step from the SSD's
+    osp:FixedStepAlgorithm annotation (it ended the process with a segmentation fault without one)."""
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", _LIBCOSIM_DEFAULT, str(ssp)], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, (proc.returncode, proc.stderr[-2000:])
+    assert "first_step_ns 1000000 t_ns 2000000000" in proc.stdout, proc.stdout
+
+
+def test_default_experiment_carries_the_osp_and_omsimulator_annotations(ssp):
+    from kafsim.fmus.rig import OSP_NAMESPACE
+    from fmpy.ssp.ssd import read_ssd
+    read_ssd(str(ssp), validate=True)                        # still the SSP 1.0 XML schema
+    root = ET.fromstring(zipfile.ZipFile(ssp).read("SystemStructure.ssd"))
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription",
+          "ssc": "http://ssp-standard.org/SSP1/SystemStructureCommon", "oms": OMS_NAMESPACE, "osp": OSP_NAMESPACE}
+    de = root.find("ssd:DefaultExperiment", ns)
+    algo = de.find("ssd:Annotations/ssc:Annotation[@type='com.opensimulationplatform']/osp:Algorithm/"
+                   "osp:FixedStepAlgorithm", ns)
+    assert algo is not None and float(algo.get("baseStepSize")) == 1e-3
+    info = de.find("ssd:Annotations/ssc:Annotation[@type='org.openmodelica']/oms:Annotations/"
+                   "oms:SimulationInformation", ns)
+    assert info is not None
+    # libcosim matches the element names with their prefix (boost property tree): it must be "osp:"
+    assert b"<osp:FixedStepAlgorithm " in zipfile.ZipFile(ssp).read("SystemStructure.ssd")
