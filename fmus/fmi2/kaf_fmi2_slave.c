@@ -637,11 +637,40 @@ fmi2Status fmi2FreeFMUstate(fmi2Component comp, fmi2FMUstate *FMUstate) {
     return fmi2OK;
 }
 
+/* A serialized state is the KafSnapshot's bytes followed by their 64-bit FNV-1a checksum
+ * (KAF_STATE_CHECKSUM_LEN bytes, little-endian): fmi2DeSerializeFMUstate refuses bytes whose checksum
+ * does not match, so any corrupted byte (of the state or of the checksum) is an error, not a silently
+ * different state. FNV-1a changes with every single-byte change: one byte is xored in, then multiplied
+ * by an odd prime (a bijection modulo 2^64), so two inputs that differ in one byte never hash alike. */
+#define KAF_STATE_CHECKSUM_LEN 8u
+
+static unsigned long long kaf_fnv1a64(const unsigned char *p, size_t n) {
+    unsigned long long h = 1469598103934665603ULL; /* FNV offset basis */
+    size_t i;
+    for (i = 0; i < n; i++) {
+        h ^= p[i];
+        h *= 1099511628211ULL;                     /* FNV prime */
+    }
+    return h;
+}
+
+static void kaf_put_u64(unsigned char *p, unsigned long long x) {
+    unsigned int i;
+    for (i = 0; i < KAF_STATE_CHECKSUM_LEN; i++) p[i] = (unsigned char)(x >> (8u * i));
+}
+
+static unsigned long long kaf_get_u64(const unsigned char *p) {
+    unsigned long long x = 0;
+    unsigned int i;
+    for (i = 0; i < KAF_STATE_CHECKSUM_LEN; i++) x |= (unsigned long long)p[i] << (8u * i);
+    return x;
+}
+
 fmi2Status fmi2SerializedFMUstateSize(fmi2Component comp, fmi2FMUstate FMUstate, size_t *size) {
     KAF_ENTER("fmi2SerializedFMUstateSize", ST_ANY);
     (void)FMUstate;
     if (!size) return kaf_fail(c, "fmi2SerializedFMUstateSize: size is NULL");
-    *size = sizeof(KafSnapshot);
+    *size = sizeof(KafSnapshot) + KAF_STATE_CHECKSUM_LEN;
     return fmi2OK;
 }
 
@@ -651,27 +680,38 @@ fmi2Status fmi2SerializeFMUstate(fmi2Component comp, fmi2FMUstate FMUstate, fmi2
     KAF_ENTER("fmi2SerializeFMUstate", ST_ANY);
     if (!kaf_snapshot_ok(st))
         return kaf_fail(c, "fmi2SerializeFMUstate: FMUstate is not a state of this FMU");
-    if (!serializedState || size < sizeof *st)
+    if (!serializedState || size < sizeof *st + KAF_STATE_CHECKSUM_LEN)
         return kaf_fail(c, "fmi2SerializeFMUstate: size = %lu is not allowed: must be >= %lu "
                            "(fmi2SerializedFMUstateSize)", (unsigned long)size,
-                        (unsigned long)sizeof *st);
+                        (unsigned long)(sizeof *st + KAF_STATE_CHECKSUM_LEN));
     memcpy(serializedState, st, sizeof *st);
+    kaf_put_u64((unsigned char *)serializedState + sizeof *st,
+                kaf_fnv1a64((const unsigned char *)serializedState, sizeof *st));
     return fmi2OK;
 }
 
 fmi2Status fmi2DeSerializeFMUstate(fmi2Component comp, const fmi2Byte serializedState[], size_t size,
                                    fmi2FMUstate *FMUstate) {
     KafSnapshot tmp, *st;
+    unsigned long long stored, computed;
     KAF_ENTER("fmi2DeSerializeFMUstate", ST_ANY);
     if (!FMUstate || !serializedState)
         return kaf_fail(c, "fmi2DeSerializeFMUstate: serializedState or FMUstate is NULL");
-    if (size != sizeof tmp)
+    if (size != sizeof tmp + KAF_STATE_CHECKSUM_LEN)
         return kaf_fail(c, "fmi2DeSerializeFMUstate: size = %lu is not allowed: a state of this "
-                           "FMU has %lu bytes", (unsigned long)size, (unsigned long)sizeof tmp);
+                           "FMU has %lu bytes", (unsigned long)size,
+                        (unsigned long)(sizeof tmp + KAF_STATE_CHECKSUM_LEN));
+    stored = kaf_get_u64((const unsigned char *)serializedState + sizeof tmp);
+    computed = kaf_fnv1a64((const unsigned char *)serializedState, sizeof tmp);
+    if (stored != computed)
+        return kaf_fail(c, "fmi2DeSerializeFMUstate: the bytes are corrupt: their checksum (FNV-1a 64 "
+                           "of the first %lu bytes) is 0x%016llx, the state carries 0x%016llx; "
+                           "refusing a state that is not the one serialized", (unsigned long)sizeof tmp,
+                        computed, stored);
     memcpy(&tmp, serializedState, sizeof tmp);
     if (!kaf_snapshot_ok(&tmp))
         return kaf_fail(c, "fmi2DeSerializeFMUstate: the bytes are not a state of this FMU "
-                           "(corrupt, or from another build; GUID must be %s)", KAF_GUID);
+                           "(from another build; GUID must be %s)", KAF_GUID);
     st = (KafSnapshot *)malloc(sizeof *st); /* always a new copy, as the standard says */
     if (!st) return kaf_fail(c, "fmi2DeSerializeFMUstate: out of memory");
     memcpy(st, &tmp, sizeof *st);
