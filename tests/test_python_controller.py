@@ -8,6 +8,7 @@ of the PI law reproduces the C controller's paper-sim session.
 from __future__ import annotations
 
 import zipfile
+from pathlib import Path
 import xml.etree.ElementTree as ET
 
 import numpy as np
@@ -128,3 +129,97 @@ def test_exported_controller_refuses_an_off_grid_step_loudly(py_fmu, tmp_path):
     assert ("PiController: fmi2DoStep: communicationStepSize = 0.0015 s is not allowed: the required step is "
             "0.001 s (parameter tick_s) or an integer multiple of it") in proc.stderr, proc.stderr[-2000:]
     assert "fmi2DoStep failed" in proc.stderr
+
+
+# ---- issue 22, point 14: what a host needs to run an exported controller (docs/fmus.md) ----
+
+_VENV_RUN = """
+import importlib.util, sys
+assert importlib.util.find_spec("pythonfmu") is None, "this venv must not have pythonfmu"
+from fmpy import simulate_fmu
+r = simulate_fmu(sys.argv[1], stop_time=1.0, output_interval=1e-3)
+import pythonfmu
+print("rows", len(r), "pythonfmu from", pythonfmu.__file__)
+"""
+
+
+def test_a_venv_without_pythonfmu_runs_the_exported_controller_through_fmpy(py_fmu, tmp_path):
+    """The FMU bundles its Python part (resources/: the slave, the law, pythonfmu's Python package): a Python
+    host needs fmpy (or another master) and the law's own imports, not pythonfmu."""
+    import os
+    import subprocess
+    import sys
+    import fmpy
+    venv = tmp_path / "venv"
+    subprocess.run([sys.executable, "-m", "venv", "--without-pip", str(venv)], check=True, timeout=300)
+    # fmpy and its dependencies only (linked from this environment): no pythonfmu
+    deps = tmp_path / "deps"
+    deps.mkdir()
+    site = Path(fmpy.__file__).resolve().parents[1]
+    for name in ("fmpy", "numpy", "numpy.libs", "attr", "attrs", "lark", "lxml", "msgpack", "jinja2", "markupsafe"):
+        if (site / name).exists():
+            os.symlink(site / name, deps / name)
+    vsite = next(venv.glob("lib/python3*/site-packages"))
+    (vsite / "deps.pth").write_text(str(deps) + "\n")
+    proc = subprocess.run([str(venv / "bin" / "python"), "-c", _VENV_RUN, str(py_fmu)], capture_output=True,
+                          text=True, timeout=600, env={"PATH": "/usr/bin:/bin"})
+    assert proc.returncode == 0, proc.stderr[-3000:]
+    assert "rows 1001 pythonfmu from" in proc.stdout and "/resources/pythonfmu/" in proc.stdout, proc.stdout
+
+
+def _python_env() -> dict:
+    """LD_PRELOAD of this Python's shared libpython and PYTHONHOME = its prefix (an embedded Python outside
+    the default place does not find its standard library otherwise: "No module named 'math'")."""
+    import sys
+    import sysconfig
+    lib = Path(sysconfig.get_config_var("LIBDIR") or "/nonexistent") / (sysconfig.get_config_var("INSTSONAME") or "x")
+    if not lib.exists() or ".so" not in lib.name:
+        pytest.skip(f"this Python has no shared libpython ({lib})")
+    return {"LD_PRELOAD": str(lib), "PYTHONHOME": sys.base_prefix}
+
+
+@pytest.fixture(scope="module")
+def c_host(py_fmu, tmp_path_factory):
+    import shutil
+    import subprocess
+    from fmpy import read_model_description
+    d = tmp_path_factory.mktemp("c_host")
+    with zipfile.ZipFile(py_fmu) as z:
+        z.extractall(d / "fmu")
+    from kafsim.fmus.rig import DEFAULT_OUT, build_all
+    with zipfile.ZipFile(build_all(DEFAULT_OUT)["KafController"]) as z:    # the FMI 2.0 headers
+        for h in ("fmi2FunctionTypes.h", "fmi2TypesPlatform.h", "fmi2Functions.h"):
+            (d / h).write_bytes(z.read(f"sources/{h}"))
+    shutil.copy(REPO / "tests" / "c_hosts" / "one_controller.c", d)
+    exe = d / "one_controller"
+    subprocess.run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-I.", "-o", str(exe), "one_controller.c", "-ldl"],
+                   cwd=d, check=True, capture_output=True, timeout=300)
+    md = read_model_description(str(py_fmu))
+    vr = {v.name: v.valueReference for v in md.modelVariables}
+    args = [str(exe), str(d / "fmu" / "binaries" / "linux64" / "PiController.so"), md.guid,
+            (d / "fmu" / "resources").as_uri(), str(vr["ref_theta"]), str(vr["status"])]
+    return args
+
+
+def test_a_c_host_needs_libpython_preloaded_to_run_the_exported_controller(c_host):
+    """The linux64 binary does not link libpython: a C host fails to load it (undefined symbol _Py_NoneStruct)
+    unless a CPython 3 shared library is in the process (LD_PRELOAD); then it runs."""
+    import subprocess
+    env = {"PATH": "/usr/bin:/bin"}
+    bare = subprocess.run(c_host + ["1000", "0.001"], capture_output=True, text=True, timeout=300, env=env)
+    assert bare.returncode == 4 and "undefined symbol: _Py_NoneStruct" in bare.stderr, (bare.returncode, bare.stderr)
+    pre = subprocess.run(c_host + ["1000", "0.001"], capture_output=True, text=True, timeout=600,
+                         env={**env, **_python_env()})
+    assert pre.returncode == 0, pre.stderr[-3000:]
+    assert pre.stdout.startswith("steps=1000 ref_theta="), pre.stdout
+    assert int(pre.stdout.split("status=")[1]) != 0       # the law ran (with no leg attached its safety trips)
+
+
+def test_fmu_compliance_checker_runs_the_exported_controller_with_libpython_preloaded(py_fmu, tmp_path):
+    import subprocess
+    from tests.test_fmu_exchange import _fmucheck
+    exe = _fmucheck()
+    proc = subprocess.run([exe, "-o", str(tmp_path / "c.csv"), str(py_fmu)], capture_output=True, text=True,
+                          timeout=600, env={"PATH": "/usr/bin:/bin", **_python_env()})
+    assert proc.returncode == 0 and "Simulation finished successfully" in proc.stderr, proc.stderr[-3000:]
+    assert "\t0 Error(s)" in proc.stderr
