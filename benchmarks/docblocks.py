@@ -136,6 +136,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned",
           _SAFETY_INPUTS + ("scenarios/safety-faults.toml",)),
+    # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
+    Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
+          _SESSION + ("benchmarks/ssp_agreement.py",)),
 )
 
 

@@ -152,3 +152,35 @@ def test_default_experiment_carries_the_osp_and_omsimulator_annotations(ssp):
     assert info is not None
     # libcosim matches the element names with their prefix (boost property tree): it must be "osp:"
     assert b"<osp:FixedStepAlgorithm " in zipfile.ZipFile(ssp).read("SystemStructure.ssd")
+
+
+
+def _agreement():
+    import sys
+    from pathlib import Path
+    bench = str(Path(__file__).resolve().parents[1] / "benchmarks")
+    if bench not in sys.path:
+        sys.path.insert(0, bench)
+    import ssp_agreement
+    return ssp_agreement
+
+
+def test_fmpy_loop_with_libcosims_time_arithmetic_is_bit_identical_to_libcosim(ssp):
+    """docs/fmus.md, "Why a plain Jacobi loop parts from libcosim after 8 s": libcosim hands the FMUs
+    t_k = k 1e6 ns / 1e9 and h_k = t_(k+1) - t_k; a fmpy Jacobi loop doing the same is bit-identical to
+    libcosim, one with t_k = k h, h = 1e-3 agrees below 1e-12 rad for 8 s, then drifts apart."""
+    from kafsim.fmus.rig import DEFAULT_OUT, build_all
+    sa = _agreement()
+    fmus = build_all(DEFAULT_OUT)
+    stop = 10.0
+    lc = sa.libcosim_rows(ssp, stop_s=stop)
+    same = sa.jacobi_rows(fmus, libcosim_time=True, stop_s=stop)
+    assert np.array_equal(same, lc)                                   # bit for bit, every step
+    plain = sa.jacobi_rows(fmus, libcosim_time=False, stop_s=stop)
+    d = np.abs(plain - lc).max(axis=1)
+    apart = np.nonzero(d >= 1e-12)[0]
+    assert len(apart) and apart[0] >= 7000, apart[:3]               # the first 7 s at least: the same loop
+    assert d.max() > 1e-9                                             # then it parts: the time arithmetic
+    # the steps really differ: h_k = t_(k+1) - t_k is 1e-3 give or take a unit of rounding of t_k
+    h = np.array([((k + 1) * 1_000_000) / 1e9 - (k * 1_000_000) / 1e9 for k in range(int(stop * 1000))])
+    assert (h != 1e-3).any() and np.abs(h - 1e-3).max() <= np.spacing(stop)

@@ -3,8 +3,9 @@
 It wraps the firmware's controller core (``hw_bridge/firmware/core``), the single implementation
 of the control law, so the FMU and the board compute the same PWM commands. One ``doStep`` is one
 firmware tick (``tick_s``, default 1 ms): the FMU declares canHandleVariableCommunicationStepSize
-false, and the generic slave keeps it on the tick grid (a master's rounding tolerated, a final partial
-step to the stop time accepted without a tick; docs/fmus.md, "Step contract").
+false, and the generic slave keeps it on the tick grid (a step of N ticks runs N ticks with the inputs
+held, a master's rounding tolerated, a final step to an off-grid stop time runs the whole ticks and then
+none; docs/fmus.md, "Step contract").
 Its inputs and outputs are exactly what the microcontroller reads and drives, so the hardware
 bridge (``kafsim.hw_bridge.serial_slave``) takes its place one to one. Parameters come from the
 controller's parameter table (``hw_bridge/firmware/controller_params.py``).

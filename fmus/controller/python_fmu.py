@@ -13,13 +13,20 @@
 into ``DIR/<NAME>.fmu``: an FMI 2.0 co-simulation FMU (pythonfmu) whose variables -- names, types,
 causalities, variabilities, units, start values, ranges, descriptions and value references -- are
 generated from the same variable table as KafController (:func:`kafsim.fmus.controller.fmu.variables`),
-and which keeps KafController's step contract (one ``step`` per tick ``tick_s``, a master's rounding
-tolerated, a final partial step to the stop time without a tick). ``kafsim run --controller-fmu`` runs it
+and which keeps KafController's step contract (one ``step`` per tick ``tick_s``; a step of N ticks runs
+N ticks with the inputs held; a master's rounding tolerated; a final step to an off-grid stop time runs
+the whole ticks, then none). ``kafsim run --controller-fmu`` runs it
 in the controller's place. The model description is completed so that ``fmpy validate`` passes (units,
 discrete variability of Integer variables, ``<InitialUnknowns>``, output dependencies).
 
-A pythonfmu FMU needs a Python with pythonfmu (and the class's imports) in the host: it is the
-prototyping path. The C FMUs are the exchange path (docs/fmus.md).
+The FMU bundles its Python part (pythonfmu's Python package among it): a host needs no pythonfmu, but
+a CPython 3 interpreter in its process with the class's imports -- a Python master is one, a C host must
+preload libpython (docs/fmus.md, "What a host needs"). It is the prototyping path. The C FMUs are the
+exchange path (docs/fmus.md).
+
+A step that is no multiple of the tick is refused with its reason on the FMI logger (when logging is on)
+and on the host's standard error, and fails with fmi2Fatal (pythonfmu 0.7 maps a Python exception to
+Fatal and cannot return fmi2Error from ``do_step``); never a silent fmi2Discard.
 """
 
 from __future__ import annotations

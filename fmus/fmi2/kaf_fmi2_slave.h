@@ -16,7 +16,8 @@
  *   fmi2Set*: inputs and parameters are copied into ModelData after range checks.
  *   fmi2ExitInitializationMode: model_exit_initialization() validates parameters, initialises
  *      the internal state and writes the initial outputs.
- *   fmi2DoStep(t, h): model_do_step() advances from t to t + h and writes the outputs.
+ *   fmi2DoStep(t, h): model_do_step() advances from t to t + h and writes the outputs; an FMU on a
+ *      tick grid gets one call per tick of the step (h = the tick), the inputs held between them.
  *   fmi2Get* in Initialization Mode: model_exit_initialization() runs on a scratch COPY of
  *      ModelData, so initial outputs reflect the parameters and inputs set so far.
  *

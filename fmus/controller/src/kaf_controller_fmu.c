@@ -1,5 +1,6 @@
 /* Controller FMU callbacks: the firmware's controller core (hw_bridge/firmware/core/kaf_ctrl.c)
- * behind the FMI 2.0 co-simulation interface, one doStep = one firmware tick.
+ * behind the FMI 2.0 co-simulation interface, one model step = one firmware tick (a
+ * communication step of N ticks is N model steps with the inputs held, kaf_fmi2_slave.c).
  * Its I/O is exactly what the microcontroller reads and drives. */
 #include <math.h>
 #include <stdio.h>
@@ -31,7 +32,7 @@ int model_exit_initialization(ModelData *m, char *msg, size_t n)
     return 0;
 }
 
-/* One firmware tick: the generic slave calls this only for steps that end on the tick grid
+/* One firmware tick: the generic slave calls this once per tick of a step that ends on the tick grid
  * (h = tick_s, KAF_TICK_FIELD in the generated header); partial steps never reach the law.
  *
  * Waiting for the first sensor sample: until the master has delivered one, the law does not start.
