@@ -353,10 +353,18 @@ def test_instances_are_independent(unzipped, slave):
 def test_wrong_step_size_names_the_required_step(fmu_path):
     messages = []
     with pytest.raises(FMICallException, match="fmi2DoStep"):
-        fmpy.simulate_fmu(str(fmu_path), stop_time=0.01, output_interval=0.002,
+        fmpy.simulate_fmu(str(fmu_path), stop_time=0.01, output_interval=0.0015,
                           logger=lambda env, inst, status, cat, msg: messages.append(msg.decode()))
-    assert any("communicationStepSize = 0.002 s is not allowed" in m
-               and "required step is 0.001 s" in m for m in messages), messages
+    assert any("communicationStepSize = 0.0015 s is not allowed" in m
+               and "required step is 0.001 s (the FMU's fixed step) or an integer multiple of it" in m
+               for m in messages), messages
+
+
+@pytest.mark.integration
+def test_a_step_of_n_fixed_steps_runs_n_model_steps(fmu_path):
+    """issue 22: a communication step that is an integer multiple of the fixed step runs that many steps."""
+    res = fmpy.simulate_fmu(str(fmu_path), stop_time=0.02, output_interval=0.004, output=["steps"])
+    assert list(res["steps"]) == [4 * k for k in range(6)]
 
 
 @pytest.mark.integration
@@ -642,7 +650,7 @@ def test_libcosim_runs_the_fmu(fmu_path):
     x_ref, v_ref = reference(n, np.full(n, 0.5), k=9.0)
     assert steps == n
     assert x == pytest.approx(x_ref[-1], rel=1e-12) and v == pytest.approx(v_ref[-1], rel=1e-12)
-    # libcosim honours the error too: a 2 ms master step fails the run
-    wrong = cosim.CosimExecution.from_step_size(step_size=2 * step_ns)
+    # libcosim honours the error too: a 1.5 ms master step (no multiple of the fixed step) fails the run
+    wrong = cosim.CosimExecution.from_step_size(step_size=3 * step_ns // 2)
     wrong.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(fmu_path), instance_name="w"))
     assert not wrong.simulate_until(target_time=10 * step_ns)

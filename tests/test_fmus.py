@@ -216,10 +216,11 @@ def test_controller_refuses_another_step_size(built):
     messages = []
     s, vr = _slave(built["KafController"], "c", messages=messages)
     with pytest.raises(FMICallException):
-        s.doStep(0.0, 0.002)
+        s.doStep(0.0, 0.0025)          # not a multiple of the tick (0.002 s is: 2 ticks, issue 22)
     s.freeInstance()
     text = " ".join(messages)
-    assert "communicationStepSize = 0.002 s is not allowed" in text and "required step is 0.001 s (parameter tick_s)" in text, text
+    assert "communicationStepSize = 0.0025 s is not allowed" in text and \
+        "required step is 0.001 s (parameter tick_s) or an integer multiple of it" in text, text
 
 
 @pytest.mark.parametrize("mid,name,value", [("KafPlant", "substeps", 0), ("KafController", "kp_theta", -1.0),

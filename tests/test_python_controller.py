@@ -97,8 +97,16 @@ def test_export_names_the_class_it_needs(tmp_path):
 
 @pytest.mark.parametrize("n", [64, 200])
 def test_exported_controller_multi_tick_step_is_n_single_ticks_bit_for_bit(py_fmu, n):
-    from tests.test_fmu_exchange import _check_multi_tick_is_n_single_ticks
-    _check_multi_tick_is_n_single_ticks(py_fmu, "PiController", n, 2.0)
+    # in a process of its own: a pythonfmu FMU instantiated again in a process where an earlier instance's
+    # extraction directory was removed (run_session above) crashes in fmi2Instantiate (pythonfmu's cached
+    # modules; see the report of issue 22)
+    import subprocess
+    import sys
+    code = ("import sys; from tests.test_fmu_exchange import _check_multi_tick_is_n_single_ticks as c; "
+            "c(sys.argv[1], 'PiController', int(sys.argv[2]), 2.0); print('ok')")
+    proc = subprocess.run([sys.executable, "-c", code, str(py_fmu), str(n)], cwd=REPO, capture_output=True,
+                          text=True, timeout=600)
+    assert proc.returncode == 0 and proc.stdout.strip().endswith("ok"), proc.stderr[-3000:]
 
 
 def _fmpy_cli(*args):
