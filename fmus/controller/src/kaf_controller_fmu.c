@@ -1,4 +1,4 @@
-/* Controller FMU callbacks: the firmware's controller core (hw_bridge/firmware/core/kaf_ctrl.c)
+/* Controller FMU callbacks: the firmware's controller core (fmus/controller/core/kaf_ctrl.c)
  * behind the FMI 2.0 co-simulation interface, one model step = one firmware tick (a
  * communication step of N ticks is N model steps with the inputs held, kaf_fmi2_slave.c).
  * Its I/O is exactly what the microcontroller reads and drives. */
