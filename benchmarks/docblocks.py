@@ -129,7 +129,7 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
     Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
-          _SESSION + ("benchmarks/ssp_agreement.py",)),
+          ("benchmarks/ssp_agreement.py",)),
 )
 
 
