@@ -13,7 +13,11 @@ jobs:
         with:
           python-version: "3.11"
       - name: Install kafsim (with Dask, for --scheduler)
-        run: pip install 'kafsim[cluster]'          # or: pip install . in kafsim's own repository
+        # kafsim is not on PyPI: install it from your kafsim repository (YOUR-ORG/kafsim is a
+        # placeholder; pin a tag or commit with @...), or from a wheel: 'kafsim[cluster] @ file:///...whl'
+        run: pip install "kafsim[cluster] @ ${KAFSIM_GIT}"
+        env:
+          KAFSIM_GIT: git+https://github.com/YOUR-ORG/kafsim.git
       - name: Run the scenario suite
         run: kafsim test scenarios/ --junit build/junit.xml --report build/kafsim-report
       - name: Publish the test results
