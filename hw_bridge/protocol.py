@@ -510,6 +510,7 @@ class Actuate(_Message):
     seq: int = 0
     tick: int = 0
     flags: int = 0                                       #: :class:`ActuateFlag` bits
+    #: the PWM the board applies from this reply on: the tick's, or 0 in a replay after the watchdog
     pwm: tuple[int, int, int] = (0, 0, 0)
     ref: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
     torque_est: tuple[float, float, float] = (0.0, 0.0, 0.0)

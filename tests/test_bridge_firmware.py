@@ -6,6 +6,7 @@ from __future__ import annotations
 
 import dataclasses
 import shutil
+import struct
 import subprocess
 
 import numpy as np
@@ -223,6 +224,7 @@ def test_watchdog_zeroes_pwm_after_the_stated_silence(board):
         plant.advance(act.pwm, 1e-3)
     pwm = board.pwm()[0]
     assert any(pwm), "the approach drives the motors"
+    assert list(act.pwm) == pwm                         # ACTUATE says what the board applies
     board.set_micros(t + 19_999)
     board.loop(3)
     assert board.pwm()[0] == pwm and board.log_count == 0
@@ -240,7 +242,9 @@ def test_watchdog_zeroes_pwm_after_the_stated_silence(board):
     # the PC retries tick 49, then goes on with tick 50: both replies report the watchdog
     again = _one(board.send(_sensors(91, 49, counts, codes)), P.Actuate)
     assert again.flags == P.ActuateFlag.REPLAY | P.ActuateFlag.WATCHDOG
-    assert board.pwm()[0] == [0, 0, 0]  # a replay does not drive the motors again
+    assert board.pwm()[0] == [0, 0, 0]  # a replay does not drive the motors again ...
+    assert again.pwm == (0, 0, 0)       # ... and says so: its PWM is the applied one, not the cached
+    assert (again.ref, again.torque_est, again.status) == (act.ref, act.torque_est, act.status)
     counts, codes = plant.sensors()
     nxt = _one(board.send(_sensors(92, 50, counts, codes)), P.Actuate)
     assert nxt.flags == P.ActuateFlag.WATCHDOG
@@ -248,6 +252,39 @@ def test_watchdog_zeroes_pwm_after_the_stated_silence(board):
     board.set_micros(t + 201_000)
     assert _one(board.send(_sensors(93, 51, counts, codes)), P.Actuate).flags == 0
     assert _one(board.send(P.Stop(seq=94)), P.StopAck).stats.watchdog_trips == 1
+
+
+def test_a_refused_sensors_does_not_feed_the_watchdog(board):
+    """Only a SENSORS answered with ACTUATE (a new tick or a replay) feeds the watchdog; one refused
+    with ERROR (LENGTH, TICK: a gap or the reserved tick) does not (docs/protocol.md)."""
+    params = {"n_cycles": 1, "cal_time": 0.0}
+    _start(board, params, watchdog_ms=20)
+    plant = DcMotorPlant(params)
+    t = board.now
+    for k in range(30):
+        counts, codes = plant.sensors()
+        t += 1000
+        board.set_micros(t)
+        plant.advance(_one(board.send(_sensors(k, k, counts, codes)), P.Actuate).pwm, 1e-3)
+    assert any(board.pwm()[0])
+    refused = [_sensors(40, 31, counts, codes),                     # a gap: TICK
+               struct.pack("<BBI4i3i", 0x04, 41, 0xFFFFFFFF, *counts, *codes),   # the reserved tick: TICK
+               P.Sensors(seq=42, tick=30, enc=tuple(counts), adc=tuple(codes)).pack()[:-1]]     # 33 bytes
+    for dt, msg in zip((5_000, 10_000, 15_000, 19_999), refused * 2):
+        board.set_micros(t + dt)
+        if isinstance(msg, bytes):
+            board.feed(P.encode_frame(msg))
+            err = _one(board.replies(), P.Error)
+        else:
+            err = _one(board.send(msg), P.Error)
+        assert err.code in (P.ErrorCode.TICK, P.ErrorCode.LENGTH), err
+        assert any(board.pwm()[0]) and board.log_count == 0
+    board.set_micros(t + 20_000)        # 20 ms after the last SENSORS that was answered
+    board.loop()
+    assert board.pwm()[0] == [0, 0, 0] and board.log_count == 1
+    assert "after tick 29" in board.last_log
+    again = _one(board.send(_sensors(50, 29, counts, codes)), P.Actuate)   # a replay does feed it
+    assert again.flags == P.ActuateFlag.REPLAY | P.ActuateFlag.WATCHDOG and again.pwm == (0, 0, 0)
 
 
 def test_no_watchdog_before_the_first_tick_or_after_stop(board):
@@ -302,6 +339,7 @@ def test_watchdog_latches_in_a_board_sensor_session(board):
     assert board.pwm()[0] == [0, 0, 0] and board.log_count == 1
     retry = _one(board.send(_sensors(60, 49, [0] * 4, [0] * 3)), P.Actuate)
     assert retry.flags == P.ActuateFlag.REPLAY | P.ActuateFlag.WATCHDOG
+    assert any(act.pwm) and retry.pwm == (0, 0, 0)       # the cached tick drove; the motors are off now
     for k in range(3):                   # the next ticks are refused, and the motors stay off
         err = _one(board.send(_sensors(61 + k, 50, [0] * 4, [0] * 3)), P.Error)
         assert err.code == P.ErrorCode.WATCHDOG and "STOP" in err.text

@@ -715,8 +715,8 @@ def test_model_coefficients_are_the_corners_of_the_box():
     ({"ki_alpha": float("nan")}, r"ki_alpha = nan is not allowed"),
     ({"mode": 2}, r"mode = 2 is not allowed: a whole number in \[0, 1\]"),
     ({"enc_sign_phi": 0}, r"enc_sign_phi = 0 is not allowed: \+1 or -1"),
-    ({"rom_min_alpha": D(70)},
-     r"rom_max_alpha = 1.047\d* is not allowed: greater than rom_min_alpha = 1.22173 rad"),
+    ({"rom_min_alpha": D(70)},          # the changed parameter is named (issue 22), not rom_max_alpha
+     r"rom_min_alpha = 1.22\d* is not allowed: less than rom_max_alpha = 1.0472 rad"),
     ({"driver_drop": 9.0, "supply_voltage": 5.0},
      r"driver_drop = 9.0 is not allowed: less than supply"),
     ({"theta_extended": D(100)},

@@ -8,6 +8,7 @@ helper. If the document and the board disagree anywhere these tests exercise, th
 
 from __future__ import annotations
 
+import math
 import os
 import re
 import select
@@ -370,9 +371,244 @@ def test_watchdog_and_replays(board):
     assert h["pwm_applied"] == (0, 0, 0) and h["watchdog_trips"] >= 1
     r = c.ask(sensors(c.next_seq(), 299, enc=enc_of(299)))        # a replay feeds it ...
     assert r["flags"] & 0b11 == 0b11                               # REPLAY | WATCHDOG
+    assert r["pwm"] == (0, 0, 0) and any(ticks[-1]["pwm"])         # the PWM applied, not the cached
     assert c.ask(hello(c.next_seq()))["pwm_applied"] == (0, 0, 0)  # ... but does not re-arm it
     r = c.ask(sensors(c.next_seq(), 300, enc=enc_of(300)))        # the next new tick does
     assert r["flags"] & 0b10 and not r["flags"] & 1
     assert c.ask(hello(c.next_seq()))["pwm_applied"] == tuple(r["pwm"])
     s = c.ask(stop(c.next_seq()))
     assert s["watchdog_trips"] >= 1 and (s["steps"], s["last_tick"]) == (301, 300)
+
+
+# ---------------------------------------------------------------------------------------------
+# issue 22, points 16-22: what the document leaves no longer open, each checked against the board
+HIL = (REPO / "docs" / "hil.md").read_text()
+TRIPPED, TRIP_STUCK, JOINT_THETA = 1 << 3, 1 << 8, 1 << 16       # docs/controller.md status word
+
+
+def _doc_block(doc: str, name: str) -> str:
+    m = re.search(rf"<!-- BEGIN GENERATED {name} -->\n(.*?)<!-- END GENERATED {name} -->", doc, re.S)
+    assert m, name
+    return m.group(1)
+
+
+def test_the_config_frame_count_is_the_tables():
+    """Point 16: "frames of N entries, so F frames for the P parameters" agrees with the table."""
+    blk = _block("protocol-config-frames")
+    m = re.search(r"frames of \*\*(\d+) entries\*\*.*?\*\*(\d+) frames\*\* for the (\d+) parameters", blk)
+    per, frames, n = map(int, m.groups())
+    assert n == len(PARAMS) and frames == -(-n // per)
+    assert "16 frames for 93" not in DOC
+
+
+def test_hello_reply_state_is_the_state_after_the_hello(board):
+    """Point 17: HELLO_REPLY's state is the one the HELLO leaves (the document says "after")."""
+    assert "the state **after** this HELLO was handled" in DOC
+    c = board
+    assert c.ask(hello(c.next_seq()))["state"] == 1                 # from IDLE: READY (before: IDLE)
+    assert c.ask(hello(c.next_seq(), layout_hash=7))["state"] == 0  # from READY: IDLE (before: READY)
+    assert c.ask(hello(c.next_seq()))["state"] == 1
+    full_config(c, NO_CHECKS)
+    assert c.ask(start(c.next_seq()))["type"] == 0x83
+    assert c.ask(hello(c.next_seq(), layout_hash=7))["state"] == 2  # a running session stays RUNNING
+    c.ask(stop(c.next_seq()))
+    assert c.ask(hello(c.next_seq()))["state"] == 1
+
+
+def _order() -> dict[str, list[str]]:
+    """The document's table "The order of the checks": request -> its ERROR codes in order."""
+    sec = DOC.split("### The order of the checks", 1)[1].split("\n## ", 1)[0]
+    out = {}
+    for line in sec.splitlines():
+        cells = [x.strip() for x in line.strip().strip("|").split("|")]
+        if len(cells) == 2 and cells[0] in ("HELLO", "CONFIG", "START", "SENSORS", "STOP"):
+            out[cells[0]] = re.findall(r"`([A-Z_]+)`", cells[1])
+    return out
+
+
+CODES = {"UNKNOWN_TYPE": 1, "LENGTH": 2, "LAYOUT": 3, "STATE": 4, "PARAM_INDEX": 5, "PARAM_VALUE": 6,
+         "PARAM_INIT": 7, "TICK": 8, "UNSUPPORTED": 9, "WATCHDOG": 10}
+
+
+def test_the_order_of_the_checks(board):
+    """Point 18: a request that fails two checks gets the code of the one the document lists first."""
+    order = _order()
+    assert set(order) == {"HELLO", "CONFIG", "START", "SENSORS", "STOP"}
+    c = board
+
+    def expect(payload, first, then):
+        """``payload`` fails the checks ``first`` and ``then``: the board answers ``first``."""
+        req = {0x01: "HELLO", 0x02: "CONFIG", 0x03: "START", 0x04: "SENSORS", 0x05: "STOP"}[payload[0]]
+        codes = order[req]
+        assert first in codes and then in codes and codes.index(first) < codes.index(then), (req, codes)
+        r = c.ask(payload)
+        assert (r["type"], r["code"]) == (0xFF, CODES[first]), (req, first, then, r)
+
+    # IDLE (no HELLO yet)
+    expect(sensors(c.next_seq(), 0)[:-1], "LENGTH", "STATE")          # 33 bytes, no session
+    expect(sensors(c.next_seq(), 0xFFFFFFFF), "STATE", "TICK")
+    expect(config(c.next_seq(), [(0, 0)], n=2), "LENGTH", "LAYOUT")
+    expect(config(c.next_seq(), [(len(PARAMS), 1.0)]), "LAYOUT", "PARAM_INDEX")
+    expect(start(c.next_seq())[:-1], "LENGTH", "LAYOUT")
+    expect(start(c.next_seq(), flags=0x04), "LAYOUT", "UNSUPPORTED")
+    # READY
+    c.ask(hello(c.next_seq()))
+    expect(sensors(c.next_seq(), 0)[:-1], "LENGTH", "STATE")          # the case the document names
+    bad_int = (INDEX["n_cycles"], 2 ** 40)
+    r = c.ask(config(c.next_seq(), [bad_int, (len(PARAMS), 1.0)]))   # entries in frame order
+    assert (r["code"], r["detail"]) == (6, INDEX["n_cycles"])
+    r = c.ask(config(c.next_seq(), [(len(PARAMS), 1.0), bad_int]))
+    assert (r["code"], r["detail"]) == (5, len(PARAMS))
+    full_config(c, {"kp_theta": -1.0})
+    expect(start(c.next_seq(), flags=0x04), "UNSUPPORTED", "PARAM_INIT")
+    assert c.ask(start(c.next_seq()))["code"] == 7                    # and alone: PARAM_INIT
+    # RUNNING
+    full_config(c, {"n_cycles": 1, **NO_CHECKS})
+    seq = c.next_seq()
+    assert c.ask(start(seq))["type"] == 0x83
+    expect(config(c.next_seq(), [(0, 0)], n=2), "LENGTH", "STATE")
+    c.ask(hello(c.next_seq(), layout_hash=7))                         # the hash no longer matches
+    expect(config(c.next_seq(), []), "STATE", "LAYOUT")
+    expect(start(c.next_seq(), flags=0x04), "STATE", "UNSUPPORTED")
+    r = c.ask(start(seq, flags=0x04))                                 # the running session's seq: ACK
+    assert r["type"] == 0x83
+    expect(sensors(c.next_seq(), 0xFFFFFFFF)[:-1], "LENGTH", "TICK")
+    run_ticks(c, 0, 3)
+    expect(sensors(c.next_seq(), 9)[:-1], "LENGTH", "TICK")
+    r = c.ask(hello(c.next_seq())[:-1])
+    assert r["code"] == 2 and order["HELLO"][0] == "LENGTH"
+    r = c.ask(stop(c.next_seq()) + b"\x00")
+    assert r["code"] == 2 and order["STOP"][0] == "LENGTH"
+    c.ask(stop(c.next_seq()))
+
+
+def _rule_examples() -> list[tuple[dict, str]]:
+    """The document's "START's cross-parameter rules": every refused example and the parameter named."""
+    out = []
+    for line in _block("protocol-start-rules").splitlines():
+        cells = [x.strip() for x in line.strip().strip("|").split("|")]
+        if len(cells) != 5 or not cells[0].isdigit():
+            continue
+        examples, named = cells[3].split("; "), cells[4].split("; ")
+        assert len(examples) == len(named), line
+        for ex, nm in zip(examples, named):
+            values = {}
+            for name, value in re.findall(r"`(\w+) = ([^`]+)`", ex):
+                values[name] = float(value) if PARAMS[INDEX[name]]["type"] == "D" else int(value)
+            n, idx = re.fullmatch(r"`(\w+)` \((\d+)\)", nm).groups()
+            assert INDEX[n] == int(idx), nm
+            out.append((values, n))
+    return out
+
+
+def test_every_documented_start_rule_is_refused_as_documented(board):
+    """Point 19: each example of the document, set alone on the defaults, is refused at START with
+    PARAM_INIT, the documented parameter's index as detail and its name first in the text."""
+    examples = _rule_examples()
+    assert len(examples) >= 40
+    c = board
+    for values, named in examples:
+        c.ask(hello(c.next_seq()))                                    # staged parameters: defaults
+        full_config(c, values)
+        r = c.ask(start(c.next_seq()))
+        assert (r["type"], r["code"], r["detail"]) == (0xFF, 7, INDEX[named]), (values, r)
+        assert r["text"].startswith(f"{named} = ") and " is not allowed: " in r["text"], r["text"]
+    c.ask(hello(c.next_seq()))
+    full_config(c, {})
+    assert c.ask(start(c.next_seq()))["type"] == 0x83                 # the defaults pass every rule
+    c.ask(stop(c.next_seq()))
+
+
+def test_the_documented_sensor_formulas_are_what_the_board_reads(board):
+    """Point 20: counts and codes made with the document's client formulas read back, on the board,
+    as the angles and currents they came from (within a count and a code). With cal_time = 0 the
+    first tick's reference is the measured pose and its torque estimate is kt*trans_ratio*i."""
+    assert "client: count_j = index_offset_j + floor(enc_sign_j * q_j * counts_per_rev * enc_gear_j / (2*pi))" in DOC
+    c = board
+    P_ = {p["name"]: p["default"] for p in PARAMS}
+    params = {"cal_time": 0.0, "enc_sign_theta": -1, "index_offset_theta": 123, "index_offset_alpha": -40,
+              "enc_gear_psi": 2.0, **NO_CHECKS}
+    P_.update(params)
+    joints, motors = ("theta", "phi", "alpha", "psi"), ("theta", "phi", "alpha")
+    cases = [((0.3, 0.2, -0.35, 0.1), (0.0, 0.0, 0.0)), ((-0.61, -0.25, 0.5, -0.12), (1.3, -0.4, 0.25)),
+             ((1.2, 0.05, -0.9, 0.6), (-2.0, 0.7, -0.05))]
+    for q, amps in cases:
+        c.ask(hello(c.next_seq()))
+        full_config(c, params)
+        assert c.ask(start(c.next_seq()))["type"] == 0x83
+        counts, codes = [], []
+        for j, qj in zip(joints, q):
+            cpr, gear = P_["counts_per_rev"], P_[f"enc_gear_{j}"]
+            counts.append(P_[f"index_offset_{j}"] + math.floor(P_[f"enc_sign_{j}"] * qj * cpr * gear / (2 * math.pi)))
+        full = 2 ** P_["adc_bits"]
+        for m, i in zip(motors, amps):
+            v = P_[f"adc_divider_{m}"] * (P_[f"cs_offset_{m}"] + P_[f"cs_sensitivity_{m}"] * i)
+            codes.append(min(full - 1, max(0, math.floor(v / P_["adc_vref"] * full))))
+        r = c.ask(sensors(c.next_seq(), 0, enc=tuple(counts), adc=tuple(codes)))
+        assert r["type"] == 0x84 and r["phase"] == 0, r
+        torque = struct.unpack("<3f", r["raw"][29:41])
+        for k, (j, qj) in enumerate(zip(joints, q)):
+            cpr, gear = P_["counts_per_rev"], P_[f"enc_gear_{j}"]
+            board_angle = P_[f"enc_sign_{j}"] * (counts[k] - P_[f"index_offset_{j}"]) * 2 * math.pi / (cpr * gear)
+            assert r["ref"][k] == struct.unpack("<f", struct.pack("<f", board_angle))[0], (j, r["ref"][k])
+            assert abs(board_angle - qj) <= 2 * math.pi / (cpr * gear) + 1e-12, (j, board_angle, qj)
+        for k, (m, i) in enumerate(zip(motors, amps)):
+            i_board = (codes[k] * P_["adc_vref"] / full / P_[f"adc_divider_{m}"] - P_[f"cs_offset_{m}"]) \
+                / P_[f"cs_sensitivity_{m}"]
+            per_code = P_["adc_vref"] / full / P_[f"adc_divider_{m}"] / P_[f"cs_sensitivity_{m}"]
+            assert -per_code <= i_board - i <= 1e-12, (m, i_board, i)        # floor: at most one code below
+            assert torque[k] == pytest.approx(P_[f"kt_{m}"] * P_[f"trans_ratio_{m}"] * i_board, rel=1e-6, abs=1e-6)
+        c.ask(stop(c.next_seq()))
+    # the document's worked numbers
+    assert math.floor(math.radians(90) * 800 / (2 * math.pi)) == 200 and "90 deg\nof theta is count 200" in DOC
+    assert math.floor(2 / 3 * 2.5 / 3.3 * 4096) == 2068 and "Zero current is code 2068" in DOC
+
+
+def test_the_crude_plant_trip_of_hil_md_on_the_board(board):
+    """Point 21: docs/hil.md's figure, the documented plant run against the emulated board: the trip
+    comes at the documented tick, counted from the first tick with the calibration included."""
+    blk = _doc_block(HIL, "hil-crude-plant")
+    gain = float(re.search(r"count_j = R\(([0-9.e-]+) \* \(PWM_j", blk).group(1))
+    rows = [[x.strip() for x in line.strip("|").split("|")] for line in blk.splitlines()
+            if re.match(r"\| 2068 \|", line)]
+    row = next(r for r in rows if "floor" in r[1])
+    tick = int(row[2])
+    assert row[3] == f"{tick * 0.001:.3f} s" and row[4] == f"{(tick - 250) * 0.001:.3f} s"
+    c = board
+    c.ask(hello(c.next_seq()))
+    full_config(c, {})                                             # every parameter at its default
+    assert c.ask(start(c.next_seq()))["type"] == 0x83
+    total, enc = [0.0, 0.0, 0.0], (0, 0, 0, 0)
+    for k in range(tick + 1):
+        r = c.ask(sensors(c.next_seq(), k, enc=enc, adc=(2068, 2068, 2068)))
+        if r["status"] & TRIPPED:
+            break
+        total = [t + gain * p for t, p in zip(total, r["pwm"])]
+        enc = (*(math.floor(t) for t in total), 0)
+    assert k == tick and r["status"] & TRIPPED, (k, r["status"])
+    assert r["status"] & TRIP_STUCK and r["status"] & JOINT_THETA
+    assert "encoder stuck" in row[6] and "theta" in row[6]
+    c.ask(stop(c.next_seq()))
+
+
+def test_a_refused_sensors_does_not_feed_the_watchdog(board):
+    """Point 22: SENSORS refused with ERROR TICK, sent faster than the watchdog, do not keep it from
+    firing; the replay after it says PWM 0, as HELLO_REPLY's pwm_applied does."""
+    assert "a SENSORS it refuses\n  with ERROR (`LENGTH`, `STATE`, `TICK`, `WATCHDOG`) does **not**" in DOC
+    c = board
+    c.ask(hello(c.next_seq()))
+    full_config(c, {"n_cycles": 1, **NO_CHECKS})
+    assert c.ask(start(c.next_seq(), watchdog_ms=250))["watchdog_ms"] == 250
+    last = run_ticks(c, 0, 300)[-1]
+    assert any(last["pwm"])
+    t_end = time.monotonic() + 0.8
+    while time.monotonic() < t_end:                                # a gap every 20 ms: ERROR TICK
+        r = c.ask(sensors(c.next_seq(), 400, enc=enc_of(400)))
+        assert (r["type"], r["code"]) == (0xFF, 8)
+        time.sleep(0.02)
+    h = c.ask(hello(c.next_seq()))
+    assert h["watchdog_trips"] >= 1 and h["pwm_applied"] == (0, 0, 0)
+    r = c.ask(sensors(c.next_seq(), 299, enc=enc_of(299)))        # the replay: cached, but PWM 0
+    assert r["flags"] & 0b11 == 0b11 and r["pwm"] == (0, 0, 0) == h["pwm_applied"]
+    assert r["raw"][13:] == last["raw"][13:]                       # ref, torque, status ... as cached
+    c.ask(stop(c.next_seq()))

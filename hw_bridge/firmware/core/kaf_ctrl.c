@@ -326,6 +326,30 @@ static const KafCtrlParamInfo *info_by_name(const char *name)
     return NULL; /* not reached for names used below */
 }
 
+/* The parameter a violated cross-parameter rule names (message and ERROR detail): of the
+ * parameters the rule relates (names[0..n), NULL entries skipped), the first whose value differs
+ * from its default, i.e. one the user changed; names[0] if none does. docs/protocol.md ("START's
+ * cross-parameter rules") lists every rule with these lists, from hw_bridge/firmware/param_rules.py,
+ * which tests/test_param_rules.py checks against this code. */
+static const char *blame(const KafCtrlParams *p, const char *const *names, int n)
+{
+    int i;
+    for (i = 0; i < n; ++i) {
+        const KafCtrlParamInfo *info = names[i] != NULL ? info_by_name(names[i]) : NULL;
+        if (info != NULL && param_value(p, info) != info->default_value) {
+            return names[i];
+        }
+    }
+    return names[0];
+}
+
+static void mb_head_named(MsgBuf *m, const KafCtrlParams *p, const char *name)
+{
+    const KafCtrlParamInfo *info = info_by_name(name);
+    mb_head(m, name, info != NULL ? param_value(p, info) : 0.0,
+            info != NULL && info->type == KAF_PARAM_INT32);
+}
+
 size_t kaf_ctrl_trip_text(uint32_t status, char *msg, size_t n)
 {
     static const struct { uint32_t bit; const char *text; } causes[] = {
@@ -413,16 +437,34 @@ static void sine_pose(const KafCtrlParams *p, double w, double q[KAF_N_JOINTS])
     q[KAF_PSI] = p->sine_psi_amp * c;
 }
 
-/* Report (in m) a reference value outside the robot ROM; returns 1 if it is outside. */
-static int check_state_in_rom(KafController *c, MsgBuf *m, int j, double q, const char *cause)
+/* Report (in m) a reference value outside the robot ROM; returns 1 if it is outside. cause[0..n):
+ * the parameters that give the value, in blame() order; the violated ROM limit follows them, then
+ * the ROM growth (which only shrinks a cycle's amplitude). */
+static int check_state_in_rom(KafController *c, MsgBuf *m, int j, double q,
+                              const char *const *cause, int n)
 {
-    const KafCtrlParamInfo *info;
+    static const char *const rom_min[KAF_N_JOINTS] = {"rom_min_theta", "rom_min_phi",
+                                                      "rom_min_alpha", "rom_min_psi"};
+    static const char *const rom_max[KAF_N_JOINTS] = {"rom_max_theta", "rom_max_phi",
+                                                      "rom_max_alpha", "rom_max_psi"};
+    const char *names[8];
+    const char *who;
+    int i, k = 0;
     if (q >= c->rom_lo[j] && q <= c->rom_hi[j]) {
         return 0;
     }
-    info = info_by_name(cause);
-    mb_head(m, cause, info != NULL ? param_value(&c->p, info) : 0.0, 0);
-    mb_str(m, "the session reference it gives, ");
+    for (i = 0; i < n && k < 4; ++i) {
+        names[k++] = cause[i];
+    }
+    names[k++] = q < c->rom_lo[j] ? rom_min[j] : rom_max[j];
+    if (c->p.mode != KAF_MODE_SINE) {
+        names[k++] = "rom_scale_start";
+        names[k++] = "rom_scale_step";
+        names[k++] = "n_cycles";
+    }
+    who = blame(&c->p, names, k);
+    mb_head_named(m, &c->p, who);
+    mb_str(m, strncmp(who, "rom_m", 5) == 0 ? "the session reference, " : "the session reference it gives, ");
     mb_str(m, kaf_joint_names[j]);
     mb_str(m, " = ");
     mb_num(m, q);
@@ -471,7 +513,7 @@ static int session_envelope(KafController *c, MsgBuf *m)
         for (k = 0; k < 2 && !bad; ++k) {
             sine_pose(p, k == 0 ? 0.0 : KAF_PI, q);
             for (j = 0; j < KAF_N_JOINTS && !bad; ++j) {
-                bad = check_state_in_rom(c, m, j, q[j], cause[j]);
+                bad = check_state_in_rom(c, m, j, q[j], &cause[j], 1);
             }
             widen(c, q);
         }
@@ -481,12 +523,15 @@ static int session_envelope(KafController *c, MsgBuf *m)
         for (k = 0; k < 2 && !bad; ++k) {
             double s = rom_scale(p, k == 0 ? 0 : last);
             for (is_b = 0; is_b < 2 && !bad; ++is_b) {
-                const char *phi_cause = is_b ? "phi_eversion" : "phi_inversion";
+                /* what gives each joint's value in this state (cpm_state, eq. 18) */
+                const char *th[2] = {is_b ? "theta_extended" : "theta_flexed", "theta_flexed"};
+                const char *ph[3] = {is_b ? "phi_eversion" : "phi_inversion", NULL, NULL};
                 cpm_state(p, is_b, s, q);
-                bad = check_state_in_rom(c, m, KAF_THETA, q[KAF_THETA],
-                                         is_b ? "theta_extended" : "theta_flexed");
+                bad = check_state_in_rom(c, m, KAF_THETA, q[KAF_THETA], th, is_b ? 2 : 1);
                 for (j = KAF_PHI; j < KAF_N_JOINTS && !bad; ++j) {
-                    bad = check_state_in_rom(c, m, j, q[j], phi_cause);
+                    ph[1] = j == KAF_ALPHA ? "eq18_alpha_gain" : (j == KAF_PSI ? "eq18_psi_gain" : NULL);
+                    ph[2] = j == KAF_ALPHA ? "eq18_alpha_offset" : NULL;
+                    bad = check_state_in_rom(c, m, j, q[j], ph, j == KAF_PHI ? 1 : (j == KAF_ALPHA ? 3 : 2));
                 }
                 widen(c, q);
             }
@@ -498,22 +543,39 @@ static int session_envelope(KafController *c, MsgBuf *m)
 /* ============================================================================================
  * Initialisation and parameter validation
  * ========================================================================================== */
-/* lo <= mid <= hi, else a message naming the offending end; returns 1 on a violation */
-static int ordered(MsgBuf *m, const char *lo_name, double lo, const char *mid_name, double mid,
-                   const char *hi_name, double hi, const char *unit)
+/* a < b (strict) or a <= b between two parameters, or a parameter and a constant (its name NULL);
+ * else a message naming the one blame() picks ("a = .. is not allowed: less than b = ..", or
+ * "b = .. is not allowed: greater than a = .."), then unit and why. Returns 1 on a violation. */
+static int relation(const KafCtrlParams *p, MsgBuf *m, const char *a, double va, int strict,
+                    const char *b, double vb, const char *unit, const char *why)
 {
-    const char *bad = !(lo <= mid) ? lo_name : (!(mid <= hi) ? hi_name : NULL);
-    if (bad == NULL) {
+    const char *names[2];
+    const char *who;
+    if (strict ? va < vb : va <= vb) {
         return 0;
     }
-    mb_head(m, bad, bad == lo_name ? lo : hi, 0);
-    mb_str(m, bad == lo_name ? "at most " : "at least ");
-    mb_str(m, mid_name);
-    if (strcmp(mid_name, "1") != 0) {
-        mb_str(m, " = ");
-        mb_num(m, mid);
+    names[0] = a != NULL ? a : b;
+    names[1] = a != NULL ? b : NULL;
+    who = blame(p, names, 2);
+    if (who == a) {
+        mb_head(m, a, va, 0);
+        mb_str(m, strict ? "less than " : "at most ");
+        if (b != NULL) {
+            mb_str(m, b);
+            mb_str(m, " = ");
+        }
+        mb_num(m, vb);
+    } else {
+        mb_head(m, b, vb, 0);
+        mb_str(m, strict ? "greater than " : "at least ");
+        if (a != NULL) {
+            mb_str(m, a);
+            mb_str(m, " = ");
+        }
+        mb_num(m, va);
     }
     mb_str(m, unit);
+    mb_str(m, why);
     return 1;
 }
 
@@ -563,49 +625,37 @@ static int validate(KafController *c, MsgBuf *m)
     c->rom_hi[KAF_ALPHA] = p->rom_max_alpha;
     c->rom_lo[KAF_PSI] = p->rom_min_psi;
     c->rom_hi[KAF_PSI] = p->rom_max_psi;
-    for (j = 0; j < KAF_N_JOINTS; ++j) {
-        if (!(c->rom_hi[j] > c->rom_lo[j])) {
-            mb_str(m, "rom_max_");
-            mb_str(m, kaf_joint_names[j]);
-            mb_str(m, " = ");
-            mb_num(m, c->rom_hi[j]);
-            mb_str(m, " is not allowed: greater than rom_min_");
-            mb_str(m, kaf_joint_names[j]);
-            mb_str(m, " = ");
-            mb_num(m, c->rom_lo[j]);
-            mb_str(m, " rad");
-            return 1;
+    {
+        static const char *const lo[KAF_N_JOINTS] = {"rom_min_theta", "rom_min_phi",
+                                                     "rom_min_alpha", "rom_min_psi"};
+        static const char *const hi[KAF_N_JOINTS] = {"rom_max_theta", "rom_max_phi",
+                                                     "rom_max_alpha", "rom_max_psi"};
+        for (j = 0; j < KAF_N_JOINTS; ++j) {
+            if (relation(p, m, lo[j], c->rom_lo[j], 1, hi[j], c->rom_hi[j], " rad", "")) {
+                return 1;
+            }
         }
     }
-    if (!(p->driver_drop < p->supply_voltage)) {
-        mb_head(m, "driver_drop", p->driver_drop, 0);
-        mb_str(m, "less than supply_voltage = ");
-        mb_num(m, p->supply_voltage);
-        mb_str(m, " V");
-        return 1;
-    }
     /* the tolerance ranges of the motor-model check must contain the nominal model */
-    if (ordered(m, "supply_voltage_min", p->supply_voltage_min, "supply_voltage", p->supply_voltage,
-                "supply_voltage_max", p->supply_voltage_max, " V") ||
-        ordered(m, "driver_drop_min", p->driver_drop_min, "driver_drop", p->driver_drop,
-                "driver_drop_max", p->driver_drop_max, " V") ||
-        ordered(m, "model_r_min", p->model_r_min, "1", 1.0, "model_r_max", p->model_r_max, "") ||
-        ordered(m, "model_kt_min", p->model_kt_min, "1", 1.0, "model_kt_max", p->model_kt_max, "") ||
-        ordered(m, "model_l_min", p->model_l_min, "1", 1.0, "model_l_max", p->model_l_max, "")) {
+    if (relation(p, m, "driver_drop", p->driver_drop, 1, "supply_voltage", p->supply_voltage, " V", "") ||
+        relation(p, m, "supply_voltage_min", p->supply_voltage_min, 0, "supply_voltage",
+                 p->supply_voltage, " V", "") ||
+        relation(p, m, "supply_voltage", p->supply_voltage, 0, "supply_voltage_max",
+                 p->supply_voltage_max, " V", "") ||
+        relation(p, m, "driver_drop_min", p->driver_drop_min, 0, "driver_drop", p->driver_drop, " V", "") ||
+        relation(p, m, "driver_drop", p->driver_drop, 0, "driver_drop_max", p->driver_drop_max, " V", "") ||
+        relation(p, m, "model_r_min", p->model_r_min, 0, NULL, 1.0, "", "") ||
+        relation(p, m, NULL, 1.0, 0, "model_r_max", p->model_r_max, "", "") ||
+        relation(p, m, "model_kt_min", p->model_kt_min, 0, NULL, 1.0, "", "") ||
+        relation(p, m, NULL, 1.0, 0, "model_kt_max", p->model_kt_max, "", "") ||
+        relation(p, m, "model_l_min", p->model_l_min, 0, NULL, 1.0, "", "") ||
+        relation(p, m, NULL, 1.0, 0, "model_l_max", p->model_l_max, "", "") ||
+        relation(p, m, "driver_drop_max", p->driver_drop_max, 1, "supply_voltage_min",
+                 p->supply_voltage_min, " V", " (the motor model needs a positive voltage at full duty)")) {
         return 1;
     }
-    if (!(p->driver_drop_max < p->supply_voltage_min)) {
-        mb_head(m, "driver_drop_max", p->driver_drop_max, 0);
-        mb_str(m, "less than supply_voltage_min = ");
-        mb_num(m, p->supply_voltage_min);
-        mb_str(m, " V (the motor model needs a positive voltage at full duty)");
-        return 1;
-    }
-    if (p->cal_time > 0.0 && !(p->cal_settle_time < p->cal_time)) {
-        mb_head(m, "cal_settle_time", p->cal_settle_time, 0);
-        mb_str(m, "less than cal_time = ");
-        mb_num(m, p->cal_time);
-        mb_str(m, " s");
+    if (p->cal_time > 0.0 &&
+        relation(p, m, "cal_settle_time", p->cal_settle_time, 1, "cal_time", p->cal_time, " s", "")) {
         return 1;
     }
     /* 3. the session's reference must lie within the robot ROM */

@@ -659,8 +659,10 @@ static void send_actuate(KafBoard *b, uint8_t seq, uint32_t flags)
     int j;
     put_u32(&w, b->last_tick);
     put_u8(&w, flags);
+    /* the PWM the board applies from now on (HELLO_REPLY's pwm_applied): the tick's own, or 0 in a
+     * replay after the watchdog zeroed it (the cache keeps the tick's outputs; the motors are off) */
     for (j = 0; j < KAF_N_MOTORS; ++j) {
-        put_i32(&w, o->pwm[j]);
+        put_i32(&w, b->pwm_applied[j]);
     }
     for (j = 0; j < KAF_N_JOINTS; ++j) {
         put_f32(&w, o->ref[j]);
