@@ -15,8 +15,8 @@ from __future__ import annotations
 import math
 import sys
 
-from kafsim.hw_bridge.firmware.controller_params import DEFAULTS
-from kafsim.hw_bridge.firmware.core_binding import STATUS, ControllerCore, trip_text
+from kafsim.fmus.controller.params import DEFAULTS
+from kafsim.fmus.controller.core_binding import STATUS, ControllerCore, trip_text
 
 COMMAND = "python benchmarks/crude_plant.py --write-docs"
 #: counts per PWM unit per tick, the same for theta, phi and alpha

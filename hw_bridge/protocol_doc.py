@@ -14,9 +14,10 @@ import sys
 
 import math
 
+from kafsim.fmus.controller.param_rules import RULES
+from kafsim.fmus.controller.params import BY_NAME, PARAMS
+
 from . import protocol as P
-from .firmware.controller_params import BY_NAME, PARAMS
-from .firmware.param_rules import RULES
 from .serial_slave import SerialControllerSlave
 
 __all__ = ["params_table", "layout_block", "config_frames_block", "start_rules_block", "main"]
@@ -100,7 +101,7 @@ def _show(name: str, v) -> str:
 
 
 def start_rules_block() -> str:
-    """Every rule kaf_ctrl_init applies after the ranges (hw_bridge/firmware/param_rules.py)."""
+    """Every rule kaf_ctrl_init applies after the ranges (fmus/controller/param_rules.py)."""
     lines = [f"{len(RULES)} rules, applied at START after every parameter's range, in this order; the first "
              "that fails is answered with ERROR `PARAM_INIT`, the core's message as text (`\"<name> = <value> is "
              "not allowed: ...\"`) and as `detail` the index of the parameter it names. **Which one it names:** "

@@ -1,6 +1,6 @@
 """START's cross-parameter rules (issue 22, point 19): the documented list against the C core.
 
-hw_bridge/firmware/param_rules.py states every rule ``kaf_ctrl_init`` applies beyond the ranges and
+fmus/controller/param_rules.py states every rule ``kaf_ctrl_init`` applies beyond the ranges and
 predicts which parameter its message names; docs/protocol.md is generated from it. Here the
 prediction meets the C (the same code the board, the FMU and QEMU run) on every documented example,
 on a sweep of every parameter alone over its whole range, and on random combinations near the
@@ -15,9 +15,9 @@ import random
 
 import pytest
 
-from kafsim.hw_bridge.firmware.controller_params import BY_NAME, DEFAULTS, PARAMS
-from kafsim.hw_bridge.firmware.core_binding import ControllerCore, CoreParamError
-from kafsim.hw_bridge.firmware.param_rules import RULES, first_violation
+from kafsim.fmus.controller.params import BY_NAME, DEFAULTS, PARAMS
+from kafsim.fmus.controller.core_binding import ControllerCore, CoreParamError
+from kafsim.fmus.controller.param_rules import RULES, first_violation
 
 
 def c_verdict(overrides: dict) -> str | None:

@@ -2,7 +2,7 @@
 each parameter's own range: the one list that docs/protocol.md ("START's cross-parameter rules") is
 generated from.
 
-The rules themselves are C (``validate()`` in ``core/kaf_ctrl.c``: the board, the FMU, the emulator
+The rules themselves are C (``validate()`` in ``fmus/controller/core/kaf_ctrl.c``: the board, the FMU, the emulator
 and QEMU run that code). This module states them for people and predicts, for any parameter set,
 the first rule the core refuses and the parameter its message and the board's ERROR ``detail``
 name. tests/test_param_rules.py checks the prediction against the C over sweeps of every
@@ -22,7 +22,7 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass, field
 
-from .controller_params import BY_NAME, DEFAULTS, PARAMS
+from .params import BY_NAME, DEFAULTS, PARAMS
 
 __all__ = ["Rule", "RULES", "first_violation", "blamed"]
 

@@ -329,7 +329,7 @@ static const KafCtrlParamInfo *info_by_name(const char *name)
 /* The parameter a violated cross-parameter rule names (message and ERROR detail): of the
  * parameters the rule relates (names[0..n), NULL entries skipped), the first whose value differs
  * from its default, i.e. one the user changed; names[0] if none does. docs/protocol.md ("START's
- * cross-parameter rules") lists every rule with these lists, from hw_bridge/firmware/param_rules.py,
+ * cross-parameter rules") lists every rule with these lists, from fmus/controller/param_rules.py,
  * which tests/test_param_rules.py checks against this code. */
 static const char *blame(const KafCtrlParams *p, const char *const *names, int n)
 {
