@@ -117,6 +117,12 @@ BLOCKS: tuple[Block, ...] = (
           render="kafsim.hw_bridge.protocol_doc:params_table"),
     Block("protocol-layout", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:layout_block"),
+    Block("protocol-config-frames", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:config_frames_block"),
+    Block("protocol-start-rules", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:start_rules_block"),
+    Block("hil-crude-plant", "docs/hil.md", "python benchmarks/crude_plant.py --write-docs", "exact",
+          render="crude_plant:block"),
     Block("bench-bridge", "docs/hil.md", "python benchmarks/bench_bridge.py --write", "measured",
           inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
@@ -128,6 +134,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-faults", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
+    # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
+    Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
+          ("benchmarks/ssp_agreement.py",)),
     # issue 25: docs/identification.md (kafsim identify, kafsim tune); seeded, minutes each
     Block("identify-recovery", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
     Block("identify-words", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
