@@ -1,6 +1,7 @@
 """Recovery, validation and speed of ``kafsim identify`` (docs/identification.md, issue 25).
 
-Records two 66 s paper-sim sessions with kafsim (subject 2 for the fit, subject 3 held out), the plant
+Records three 66 s paper-sim sessions with kafsim (subject 2 for the fit, subject 3 held out, and the fit
+repeated on each of subjects 1-3), the plant
 moved from its catalogue values by 15-50 % in six parameters, quantisation on and seeded ADC noise
 (0.005 V on every current sensor), then fits the six from the catalogue start on 2 workers and
 predicts the held-out session. A second fit asks for a pair that these sessions cannot tell apart
@@ -25,7 +26,7 @@ sys.path.insert(0, str(REPO / "benchmarks"))
 CHANGES = {"R_theta": 1.30, "Kt_theta": 0.85, "tau_c_theta": 1.50, "tau_c_alpha": 1.40, "Kt_alpha": 0.80,
            "stiffness_scale_alpha": 1.25}
 NOISE_V = 0.005
-SEEDS = {2: 11, 3: 12}
+SEEDS = {2: 11, 3: 12, 1: 13}
 
 
 def make(out: Path):
@@ -104,6 +105,18 @@ def main(argv=None) -> int:
              f"{'met' if wall < 120 else 'NOT met'} |\n\n"
              + (f"The host took {steal:.0f} ms of CPU time from this machine during the fit (steal, /proc/stat)."
                 if steal is not None else ""))
+    sweep = ["| fitted on | largest error | largest error / standard error | every true value inside its 95 % interval |",
+             "|---|---|---|---|"]
+    for subject in (1, 2, 3):
+        f = fit if subject == 2 else idf.identify([paths[subject]], list(CHANGES), jobs=args.jobs)
+        errs = [f.x[i] / true[n] - 1 for i, n in enumerate(f.names)]
+        zs = [(f.x[i] - true[n]) / f.stderr[i] for i, n in enumerate(f.names)]
+        lo, hi = f.ci95()
+        inside = all(lo[i] <= true[n] <= hi[i] for i, n in enumerate(f.names))
+        k = max(range(len(errs)), key=lambda i: abs(errs[i]))
+        sweep.append(f"| subject {subject} (66 s) | {100 * errs[k]:+.2f} % (`{f.names[k]}`) | "
+                     f"{max(abs(z) for z in zs):.2f} | {'yes' if inside else 'NO'} |")
+    rec += "\n\nThe same six parameters fitted on each subject's session (subject 1's session seed 13):\n\n" + "\n".join(sweep)
     fit2 = idf.identify([paths[2]], ["Kt_theta", "N_theta", "tau_c_theta"], jobs=args.jobs)
     words = words_block(fit2)
     print(rec, "\n\n", speed, "\n\n", words)
