@@ -62,6 +62,27 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"kafsim {args.command}: interrupted", file=sys.stderr)
         return 130
+    except BrokenPipeError:
+        return _stdout_closed()
+
+
+#: exit status when the reader of stdout went away (``kafsim run | head -1``): 1, as in the Python docs'
+#: recipe and as rich's console exits when its table meets the closed pipe
+EXIT_BROKEN_PIPE = 1
+
+
+def _stdout_closed() -> int:
+    """The pipe on stdout was closed by its reader: end quietly, as ``cat file | head -1`` does.
+
+    Python would print a BrokenPipeError traceback when it flushes stdout at exit; pointing stdout
+    at /dev/null first makes that flush a no-op (the recipe of the Python docs, "Note on SIGPIPE")."""
+    import os
+    try:
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+    except (OSError, ValueError):
+        pass
+    return EXIT_BROKEN_PIPE
 
 
 if __name__ == "__main__":  # pragma: no cover

@@ -12,7 +12,33 @@ import tempfile
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_write_text", "atomic_path", "print_table", "save_figure", "progress"]
+__all__ = ["atomic_write_text", "atomic_path", "print_table", "save_figure", "progress", "kafsim_command"]
+
+
+def kafsim_command() -> str:
+    """How to run kafsim again, as the running one was started, for hints printed to the user
+    (``view it: <this> view RUN.mcap``): a command that runs as printed, from the same folder.
+
+    - started as a console script by path (``make run`` runs ``.venv/bin/kafsim``): that path;
+    - started from PATH (``kafsim``): ``kafsim``;
+    - ``python -m <module>``: this interpreter with ``-m`` and the module;
+    - inside another program (tests, a notebook): the console script beside this interpreter if
+      there is one, else ``kafsim``.
+    """
+    import shlex
+    import shutil
+    argv0 = sys.argv[0] if sys.argv else ""
+    if Path(argv0).name in ("kafsim", "kafsim.exe"):
+        if os.sep in argv0 or "/" in argv0:
+            return shlex.quote(argv0)
+        return "kafsim"
+    spec = getattr(sys.modules.get("__main__"), "__spec__", None)
+    if spec is not None and spec.name.startswith("kafsim"):
+        return f"{shlex.quote(sys.executable)} -m {spec.name}"
+    here = Path(sys.executable).parent / "kafsim"
+    if here.is_file() and os.access(here, os.X_OK) and shutil.which("kafsim") != str(here):
+        return shlex.quote(str(here))
+    return "kafsim"
 
 
 @contextmanager

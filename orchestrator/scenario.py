@@ -19,8 +19,10 @@ tables and the controller's parameter table, so they are never written twice.
 
 from __future__ import annotations
 
+import copy
 import importlib.resources
 import math
+import re
 import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
@@ -29,7 +31,8 @@ from kafsim.orchestrator.errors import InputError
 from kafsim.orchestrator.manipulators import FAULT_KINDS, Fault
 from kafsim.orchestrator.transforms import QuantisationConfig
 
-__all__ = ["SCENARIO_DIR", "Scenario", "load_scenario", "parse_scenario", "preset_names"]
+__all__ = ["SCENARIO_DIR", "Scenario", "Key", "SCHEMA", "SCHEMA_BY_PATH", "load_scenario", "parse_scenario",
+           "parse_set", "set_path", "apply_sets", "preset_names", "subject_values", "subject_text"]
 
 #: the presets: package data of :mod:`kafsim.scenarios` (``scenarios/`` in the repository)
 SCENARIO_DIR = Path(importlib.resources.files("kafsim.scenarios"))
@@ -70,6 +73,7 @@ class Scenario:
     expect: list = field(default_factory=list)         #: [[expect]]: assessments (orchestrator/assessments.py)
     sweep: object = None                               #: [sweep]: orchestrator.sweep.Sweep, or None
     data: dict = field(default_factory=dict, repr=False, compare=False)   #: the parsed TOML, for sweep cases
+    sets: tuple = ()                                   #: the ``--set KEY=VALUE`` given, as typed (rerun commands)
 
     def with_overrides(self, **kw) -> "Scenario":
         kw = {k: v for k, v in kw.items() if v is not None}
@@ -128,7 +132,103 @@ def _no_unknown(path, table, known):
             raise InputError(p, table[k], f"a known key ({', '.join(sorted(known))})", "unknown key")
 
 
-# ------------------------------------------------------------------ the schema
+
+# ------------------------------------------------------------------ the schema (one table)
+@dataclass(frozen=True)
+class Key:
+    """One key of a scenario file: what docs/scenarios.md lists and what the parser checks.
+
+    ``type``: ``int``, ``float``, ``bool`` or ``str``; ``lo``/``hi``: the allowed range (``lo_open``:
+    ``> lo``); ``choices``: the allowed values; ``default``: the value without the key (a text where it
+    is not a constant); ``allowed``: the range in words where it is not a plain range or choice.
+    """
+
+    path: str
+    type: str
+    unit: str
+    default: object
+    meaning: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    choices: tuple | None = None
+    allowed: str | None = None
+
+    def check(self, value, path: str | None = None):
+        """``value`` checked against this key (type, then range or choice); InputError naming ``path``."""
+        path = path or self.path
+        v = _check_type(path, value, self.type)
+        if self.choices is not None:
+            return _check_choice(path, v, self.choices)
+        if self.lo is not None or self.hi is not None:
+            return _check_range(path, v, self.lo, self.hi, self.lo_open)
+        return v
+
+    @property
+    def range_text(self) -> str:
+        if self.allowed:
+            return self.allowed
+        if self.choices is not None:
+            return ", ".join(map(str, self.choices))
+        if self.lo is None and self.hi is None:
+            return "-"
+        lo = "" if self.lo is None else f"{'>' if self.lo_open else '>='} {self.lo:g}"
+        hi = "" if self.hi is None else f"<= {self.hi:g}"
+        return ", ".join(t for t in (lo, hi) if t)
+
+
+_FAULT_JOINTS = "theta, phi, alpha (stuck_encoder, encoder_jump: also psi)"
+#: every fixed key of a scenario file ([plant], [controller] and the board's tolerance keys of
+#: [quantisation] come from the FMUs' variable tables and the controller's parameter table)
+SCHEMA: tuple[Key, ...] = (
+    Key("scenario.name", "str", "", "the file's stem", "the scenario's name (run header, recording name)"),
+    Key("scenario.description", "str", "", "\"\"", "one line on what the session is"),
+    Key("scenario.duration_s", "float", "s", "until the session finishes",
+        "stop after this much simulated time (kafsim run --duration overrides it)", 0.0, 36000.0, lo_open=True),
+    Key("scenario.tick_us", "int", "us", 1000, "the firmware tick, also the co-simulation step", 100, 100000),
+    Key("scenario.order", "str", "", "firmware", "co-simulation step order (docs/cosimulation.md)",
+        choices=("firmware", "jacobi")),
+    Key("scenario.controller", "str", "", "fmu",
+        "the controller: the FMU, the emulated board, the firmware in QEMU, a real board (docs/hil.md)",
+        allowed="fmu, emulator, qemu, serial:PORT[@BAUD]"),
+    Key("subject.preset", "int", "", "2 (without mass and height)",
+        "subject preset of paper sec. 4.2: 1 = 45 kg / 1.5 m, 2 = 65 kg / 1.7 m (Table 1), 3 = 85 kg / 1.9 m",
+        choices=(1, 2, 3)),
+    Key("subject.mass", "float", "kg", "the preset's (preset 2's without a preset)",
+        "subject mass (scales the segment masses and inertias, docs/model.md)", 30.0, 150.0),
+    Key("subject.height", "float", "m", "the preset's (preset 2's without a preset)",
+        "subject height (scales the segment lengths; the robot fits 1.6-1.9 m, paper sec. 3)", 1.6, 1.9),
+    Key("controller.gains", "str", "", "simulation",
+        "gain set: simulation (sec. 4.2) or experiment (sec. 5.3: theta and phi halved, alpha / 4)",
+        choices=("simulation", "experiment")),
+    Key("quantisation.enabled", "bool", "", True, "the default of encoders, adc and pwm"),
+    Key("quantisation.encoders", "bool", "", "enabled", "quantise the encoder counts (false: 24-bit counters)"),
+    Key("quantisation.adc", "bool", "", "enabled", "quantise the current-sensor ADC (false: a 24-bit ADC)"),
+    Key("quantisation.pwm", "bool", "", "enabled", "quantise the PWM duty (false: a 24-bit PWM)"),
+    Key("quantisation.adc_noise_sd", "float", "V", 0.0,
+        "standard deviation of white noise on every current-sensor output (adc_noise_sd_<joint> per channel)",
+        0.0, 1.0),
+    Key("quantisation.seed", "int", "", 0, "seed of the ADC noise (a sweep's Monte Carlo sets it per case)",
+        0, 2**63 - 1),
+    Key("faults[i].kind", "str", "", "(required)", "what fails (orchestrator/manipulators.py)", choices=FAULT_KINDS),
+    Key("faults[i].t_s", "float", "s", "(required)", "when the fault starts (simulated time)", 0.0, None),
+    Key("faults[i].until_s", "float", "s", "the end of the session", "when the fault ends",
+        allowed="> t_s"),
+    Key("faults[i].joint", "str", "", "(required but for supply_drop)", "the joint it acts on",
+        allowed=_FAULT_JOINTS),
+    Key("faults[i].counts", "int", "counts", 0, "encoder_jump: counts added to the encoder from t_s on",
+        allowed="non-zero for encoder_jump"),
+    Key("faults[i].bias_V", "float", "V", 0.0, "sensor_bias: added to the current-sensor voltage the ADC reads"),
+    Key("faults[i].voltage", "float", "V", 0.0, "supply_drop: the supply voltage from t_s on", 0.0, 46.0),
+)
+SCHEMA_BY_PATH: dict[str, Key] = {k.path: k for k in SCHEMA}
+
+
+def _keys_of(table: str) -> set[str]:
+    return {k.path.split(".", 1)[1] for k in SCHEMA if k.path.split(".", 1)[0] == table}
+
+
+# ------------------------------------------------------------------ the FMUs' and controller's tables
 def _plant_table():
     from kafsim.fmus.plant.fmu import variables
     return {v.name: v for v in variables() if v.causality in ("parameter", "input") and v.name not in SUBJECT_KEYS}
@@ -154,13 +254,22 @@ def _check_fmu_param(path, value, var):
     return v
 
 
-def parse_scenario(text: str, name: str, path: Path | None = None) -> Scenario:
-    """Validate scenario TOML ``text``; raise :class:`InputError` naming the key path on any problem."""
+def parse_scenario(text: str, name: str, path: Path | None = None, sets=()) -> Scenario:
+    """Validate scenario TOML ``text``; raise :class:`InputError` naming the key path on any problem.
+
+    ``sets``: ``KEY=VALUE`` texts (``kafsim run --set``), applied to the parsed TOML before it is
+    checked (:func:`apply_sets`), so a set value meets the checks and messages of the file."""
     try:
         data = tomllib.loads(text)
     except tomllib.TOMLDecodeError as exc:
         raise InputError(str(path or name), "(file)", "valid TOML", str(exc)) from None
+    sets = tuple(sets)
+    pairs = [parse_set(spec) for spec in sets]
+    if pairs:
+        data = apply_sets(data, pairs)
+        text = "".join(f"# kafsim --set {spec}\n" for spec in sets) + text
     sc = scenario_from_data(data, name, text, path)
+    sc.sets = sets
     if "sweep" in data:
         from kafsim.orchestrator.sweep import parse_sweep
         sc.sweep = parse_sweep(data["sweep"], sc)
@@ -170,6 +279,81 @@ def parse_scenario(text: str, name: str, path: Path | None = None) -> Scenario:
     return sc
 
 
+# ------------------------------------------------------------------ --set KEY=VALUE
+_ARRAY_KEY = re.compile(r"^(faults|expect)\[(\d+)\]\.(\w+)$")
+#: the tables a key path may name (``subject`` alone is ``subject.preset``, as in a [sweep])
+SET_SECTIONS = ("scenario", "subject", "plant", "controller", "quantisation")
+_SET_PATHS = ("subject, scenario.<key>, subject.<key>, plant.<param>, controller.<param>, "
+              "quantisation.<key>, faults[i].<key> or expect[i].<key>")
+
+
+def check_sets_against_sweep(sc: Scenario) -> None:
+    """Running the cases of a [sweep]: a ``--set`` key the sweep varies is refused (the case would
+    overwrite it). Running the scenario alone (``kafsim run`` without ``--case``) it is not."""
+    if sc.sweep is None:
+        return
+    swept = {"subject.preset" if k == "subject" else k for k in sc.sweep.keys}
+    for spec in sc.sets:
+        key = parse_set(spec)[0]
+        if ("subject.preset" if key == "subject" else key) in swept:
+            raise InputError("--set", spec, "a key the scenario's [sweep] does not vary",
+                             f"[sweep] varies {key} in every case")
+
+
+def parse_set(spec: str) -> tuple[str, object]:
+    """``KEY=VALUE`` -> ``(key, value)``: VALUE is read as a TOML value (``0.9``, ``true``, ``"experiment"``,
+    ``[1, 2]``); a bare word that is no TOML value (``experiment``) is taken as that string."""
+    if not isinstance(spec, str) or "=" not in spec:
+        raise InputError("--set", spec, "KEY=VALUE, e.g. plant.R_theta=0.9 or subject.mass=80")
+    key, _, text = spec.partition("=")
+    key, text = key.strip(), text.strip()
+    if not key or not text:
+        raise InputError("--set", spec, "KEY=VALUE with a key path and a value, e.g. subject.mass=80")
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        if not re.fullmatch(r"[A-Za-z_][\w:@./+-]*", text):
+            raise InputError("--set", spec, "KEY=VALUE with VALUE a TOML value (a number, true/false, "
+                             "\"text\", [list])") from None
+        value = text
+    return key, value
+
+
+def set_path(data: dict, key: str, value, where: str | None = None, fixed: tuple = ()) -> dict:
+    """A copy of scenario TOML ``data`` with key path ``key`` set to ``value``; ``where`` names the
+    setting in errors (default ``--set KEY``); ``fixed``: [scenario] keys that may not be set."""
+    out = copy.deepcopy(data)
+    where = where or f"--set {key}"
+    m = _ARRAY_KEY.match(key)
+    if m:
+        arr, i, name = m.group(1), int(m.group(2)), m.group(3)
+        items = out.get(arr, [])
+        if not isinstance(items, list) or i >= len(items):
+            n = len(items) if isinstance(items, list) else 0
+            raise InputError(where, value, f"a key of an existing [[{arr}]] entry (the scenario has {n})")
+        items[i][name] = value
+        return out
+    if key == "subject":
+        key = "subject.preset"
+    section, dot, name = key.partition(".")
+    if not dot or section not in SET_SECTIONS or not name or "." in name:
+        raise InputError(where, value, f"a scenario key path: {_SET_PATHS}")
+    if section == "scenario" and name in fixed:
+        raise InputError(where, value, "a key that parametrises the session (not name or description)")
+    table = out.setdefault(section, {})
+    if not isinstance(table, dict):
+        raise InputError(section, table, "a table")
+    table[name] = value
+    return out
+
+
+def apply_sets(data: dict, pairs) -> dict:
+    """``data`` with every ``(key, value)`` of ``pairs`` set, in order."""
+    for key, value in pairs:
+        data = set_path(data, key, value)
+    return data
+
+
 def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None = None) -> Scenario:
     """The scenario of already parsed TOML ``data`` (without its [[expect]] and [sweep], which
     :func:`parse_scenario` adds); a sweep case is the base data with its values set."""
@@ -177,35 +361,35 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
     sc = Scenario(name=name, text=text, path=path, data=data)
 
     s = _table("scenario", data.get("scenario", {}))
-    _no_unknown("scenario", s, {"name", "description", "duration_s", "tick_us", "order", "controller"})
+    _no_unknown("scenario", s, _keys_of("scenario"))
+    K = SCHEMA_BY_PATH
     if "name" in s:
-        sc.name = _check_type("scenario.name", s["name"], "str")
-    sc.description = _check_type("scenario.description", s.get("description", ""), "str")
+        sc.name = K["scenario.name"].check(s["name"])
+    sc.description = K["scenario.description"].check(s.get("description", ""))
     if "duration_s" in s:
-        sc.duration_s = _check_range("scenario.duration_s", _check_type("scenario.duration_s", s["duration_s"], "float"),
-                                     0.0, 36000.0, lo_open=True)
+        sc.duration_s = K["scenario.duration_s"].check(s["duration_s"])
     if "tick_us" in s:
-        sc.tick_us = _check_range("scenario.tick_us", _check_type("scenario.tick_us", s["tick_us"], "int"), 100, 100000)
+        sc.tick_us = K["scenario.tick_us"].check(s["tick_us"])
     if "order" in s:
-        sc.order = _check_choice("scenario.order", _check_type("scenario.order", s["order"], "str"), ("firmware", "jacobi"))
+        sc.order = K["scenario.order"].check(s["order"])
     if "controller" in s:
-        kind = _check_type("scenario.controller", s["controller"], "str")
+        kind = K["scenario.controller"].check(s["controller"])
         if kind not in ("fmu", "emulator", "qemu") and not (kind.startswith("serial:") and len(kind) > len("serial:")):
             raise InputError("scenario.controller", kind,
                              "fmu, emulator, qemu or serial:PORT[@BAUD] (as kafsim run --controller)")
         sc.controller_kind = kind
 
     subj = _table("subject", data.get("subject", {}))
-    _no_unknown("subject", subj, {"preset", "mass", "height"})
+    _no_unknown("subject", subj, _keys_of("subject"))
     if "preset" in subj:
-        sc.subject = _check_choice("subject.preset", _check_type("subject.preset", subj["preset"], "int"), (1, 2, 3))
+        sc.subject = SCHEMA_BY_PATH["subject.preset"].check(subj["preset"])
     if "mass" in subj or "height" in subj:
         if "preset" not in subj:
             sc.subject = None
         if "mass" in subj:
-            sc.mass = _check_range("subject.mass", _check_type("subject.mass", subj["mass"], "float"), 30.0, 150.0)
+            sc.mass = SCHEMA_BY_PATH["subject.mass"].check(subj["mass"])
         if "height" in subj:
-            sc.height = _check_range("subject.height", _check_type("subject.height", subj["height"], "float"), 1.6, 1.9)
+            sc.height = SCHEMA_BY_PATH["subject.height"].check(subj["height"])
 
     plant = _table("plant", data.get("plant", {}))
     table = _plant_table()
@@ -222,7 +406,7 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
     for k, v in ctrl.items():
         p = f"controller.{k}"
         if k == "gains":
-            sc.gains = _check_choice(p, _check_type(p, v, "str"), tuple(GAIN_PRESETS))
+            sc.gains = _check_choice(p, K["controller.gains"].check(v, p), tuple(GAIN_PRESETS))
             continue
         if k in DERIVED_CONTROLLER:
             raise InputError(p, v, f"set through {DERIVED_CONTROLLER[k]}", "derived, so board and firmware agree")
@@ -234,17 +418,16 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
 
     q = _table("quantisation", data.get("quantisation", {}))
     board = _board_table()
-    _no_unknown("quantisation", q, {"enabled", "encoders", "adc", "pwm", "adc_noise_sd", "seed", *board})
-    on = _check_type("quantisation.enabled", q.get("enabled", True), "bool")
-    noise = _check_range("quantisation.adc_noise_sd",
-                         _check_type("quantisation.adc_noise_sd", q.get("adc_noise_sd", 0.0), "float"), 0.0, 1.0)
+    _no_unknown("quantisation", q, {*_keys_of("quantisation"), *board})
+    on = K["quantisation.enabled"].check(q.get("enabled", True))
+    noise = K["quantisation.adc_noise_sd"].check(q.get("adc_noise_sd", 0.0))
     tol = {k: _check_fmu_param(f"quantisation.{k}", v, board[k]) for k, v in q.items() if k in board}
     sc.quantisation = QuantisationConfig(
-        encoders=_check_type("quantisation.encoders", q.get("encoders", on), "bool"),
-        adc=_check_type("quantisation.adc", q.get("adc", on), "bool"),
-        pwm=_check_type("quantisation.pwm", q.get("pwm", on), "bool"),
+        encoders=K["quantisation.encoders"].check(q.get("encoders", on)),
+        adc=K["quantisation.adc"].check(q.get("adc", on)),
+        pwm=K["quantisation.pwm"].check(q.get("pwm", on)),
         adc_noise_sd=noise,
-        seed=_check_range("quantisation.seed", _check_type("quantisation.seed", q.get("seed", 0), "int"), 0, 2**63 - 1),
+        seed=K["quantisation.seed"].check(q.get("seed", 0)),
         adc_noise_sd_ch=(tuple(tol.get(f"adc_noise_sd_{j}", noise) for j in MOTOR_JOINTS)
                          if any(k.startswith("adc_noise_sd_") for k in tol) else None),
         adc_gain_error=tuple(tol.get(f"adc_gain_error_{j}", 0.0) for j in MOTOR_JOINTS),
@@ -257,37 +440,68 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
     for i, f in enumerate(faults):
         p = f"faults[{i}]"
         _table(p, f)
-        _no_unknown(p, f, {"kind", "t_s", "joint", "until_s", "counts", "bias_V", "voltage"})
+        _no_unknown(p, f, _keys_of("faults[i]"))
+        F = {k: SCHEMA_BY_PATH[f"faults[i].{k}"] for k in _keys_of("faults[i]")}
         if "kind" not in f:
             raise InputError(f"{p}.kind", None, "one of " + ", ".join(FAULT_KINDS), "missing")
-        kind = _check_choice(f"{p}.kind", _check_type(f"{p}.kind", f["kind"], "str"), FAULT_KINDS)
+        kind = F["kind"].check(f["kind"], f"{p}.kind")
         if "t_s" not in f:
             raise InputError(f"{p}.t_s", None, "a time >= 0 s", "missing")
-        t = _check_range(f"{p}.t_s", _check_type(f"{p}.t_s", f["t_s"], "float"), 0.0, None)
+        t = F["t_s"].check(f["t_s"], f"{p}.t_s")
         until = None
         if "until_s" in f:
-            until = _check_range(f"{p}.until_s", _check_type(f"{p}.until_s", f["until_s"], "float"), t, None, lo_open=True)
+            until = _check_range(f"{p}.until_s", F["until_s"].check(f["until_s"], f"{p}.until_s"), t, None, lo_open=True)
         joint = None
         if kind != "supply_drop":
             joints = ENC_JOINTS if kind in ("stuck_encoder", "encoder_jump") else MOTOR_JOINTS
             if "joint" not in f:
                 raise InputError(f"{p}.joint", None, "one of " + ", ".join(joints), "missing")
-            joint = _check_choice(f"{p}.joint", _check_type(f"{p}.joint", f["joint"], "str"), joints)
-        counts = _check_type(f"{p}.counts", f.get("counts", 0), "int")
+            joint = _check_choice(f"{p}.joint", F["joint"].check(f["joint"], f"{p}.joint"), joints)
+        counts = F["counts"].check(f.get("counts", 0), f"{p}.counts")
         if kind == "encoder_jump" and counts == 0:
             raise InputError(f"{p}.counts", counts, "a non-zero number of counts")
-        bias = _check_type(f"{p}.bias_V", f.get("bias_V", 0.0), "float")
-        volt = _check_range(f"{p}.voltage", _check_type(f"{p}.voltage", f.get("voltage", 0.0), "float"), 0.0, 46.0)
+        bias = F["bias_V"].check(f.get("bias_V", 0.0), f"{p}.bias_V")
+        volt = F["voltage"].check(f.get("voltage", 0.0), f"{p}.voltage")
         sc.faults.append(Fault(kind, t, joint, until, counts, bias, volt))
     return sc
 
 
-def load_scenario(name_or_path: str) -> Scenario:
-    """A preset name (``scenarios/<name>.toml``) or a path to a TOML file."""
+def subject_values(sc: Scenario) -> dict:
+    """The patient the scenario runs: ``{"preset": 1|2|3 or None, "mass_kg": ..., "height_m": ...}``.
+
+    The rule (docs/scenarios.md): a preset gives mass and height; ``mass`` or ``height`` next to it
+    replaces that one value and the preset gives the other; without a preset, a value not given is
+    subject 2's (the Table 1 subject: 65 kg, 1.70 m)."""
+    from kafsim.fmus.plant.model import subject_presets
+    m0, h0 = subject_presets()[sc.subject or 2]
+    return {"preset": sc.subject, "mass_kg": float(m0 if sc.mass is None else sc.mass),
+            "height_m": float(h0 if sc.height is None else sc.height)}
+
+
+def subject_text(sc: Scenario) -> str:
+    """``subject 2 (65 kg, 1.7 m)``; ``subject 2 with mass 80 kg (subject.mass; preset 65 kg), 1.7 m``;
+    ``custom subject 80 kg, 1.7 m (height of subject 2)``: which values ran, and where they came from."""
+    from kafsim.fmus.plant.model import subject_presets
+    v = subject_values(sc)
+    m0, h0 = subject_presets()[sc.subject or 2]
+    m, h = f"{v['mass_kg']:g} kg", f"{v['height_m']:g} m"
+    if sc.subject is not None:
+        if sc.mass is None and sc.height is None:
+            return f"subject {sc.subject} ({m}, {h})"
+        parts = [f"{m} (subject.mass; preset {m0:g} kg)" if sc.mass is not None else f"{m} (preset)",
+                 f"{h} (subject.height; preset {h0:g} m)" if sc.height is not None else f"{h} (preset)"]
+        return f"subject {sc.subject} with " + ", ".join(parts)
+    given = [w for w, x in (("mass", sc.mass), ("height", sc.height)) if x is None]
+    return f"custom subject {m}, {h}" + (f" ({' and '.join(given)} of subject 2)" if given else "")
+
+
+def load_scenario(name_or_path: str, sets=()) -> Scenario:
+    """A preset name (``scenarios/<name>.toml``) or a path to a TOML file; ``sets``: ``KEY=VALUE``
+    texts applied before it is checked (:func:`parse_scenario`)."""
     p = Path(name_or_path)
     if not p.suffix and (SCENARIO_DIR / f"{name_or_path}.toml").is_file():
         p = SCENARIO_DIR / f"{name_or_path}.toml"
     if not p.is_file():
         raise InputError("scenario", name_or_path,
                          f"a preset ({', '.join(preset_names())}) or an existing TOML file")
-    return parse_scenario(p.read_text(), p.stem, p)
+    return parse_scenario(p.read_text(), p.stem, p, sets)

@@ -16,7 +16,7 @@ from kafsim.orchestrator.errors import InputError
 from kafsim.orchestrator.execution import Execution, Observer
 from kafsim.orchestrator.manipulators import FaultInjector
 from kafsim.orchestrator.observers import MemoryLog, ProgressObserver, RowObserver, SessionMonitor
-from kafsim.orchestrator.scenario import Scenario
+from kafsim.orchestrator.scenario import Scenario, subject_values
 from kafsim.orchestrator.system import SystemStructure
 from kafsim.orchestrator.transforms import PwmToDuty, SensorSampling, controller_resolution
 
@@ -259,7 +259,7 @@ def summarise(res: SessionResult) -> dict:
     sim_s = res.steps * res.tick_ns * 1e-9
     return {
         "scenario": res.scenario.name,
-        "subject": res.scenario.subject if res.scenario.mass is None and res.scenario.height is None else None,
+        "subject": subject_values(res.scenario),
         "steps": res.steps,
         "tick_s": res.tick_ns * 1e-9,
         "rms_deg": rms,
@@ -310,7 +310,10 @@ def trip_summary(res: SessionResult) -> dict | None:
 #: docs/cosimulation.md shows this table (a generated block), and ``[[expect]] metric`` accepts the numeric ones.
 SUMMARY_KEYS = (
     ("scenario", "string", "", "the scenario's name"),
-    ("subject", "integer or null", "", "subject preset 1-3 (paper sec. 4.2); null for a custom mass/height"),
+    ("subject", "object", "", "the patient that ran (docs/scenarios.md, [subject])"),
+    ("subject.preset", "integer or null", "", "the [subject] preset 1-3 (paper sec. 4.2); null for a custom patient"),
+    ("subject.mass_kg", "number", "kg", "the mass used (the preset's unless [subject] mass is given)"),
+    ("subject.height_m", "number", "m", "the height used (the preset's unless [subject] height is given)"),
     ("steps", "integer", "", "controller ticks simulated"),
     ("tick_s", "number", "s", "the firmware tick"),
     ("rms_deg.{theta,phi,alpha}", "number", "deg", "RMS tracking error over the whole session (Figure 11's measure)"),

@@ -97,15 +97,18 @@ def _in_file(file, exc: InputError) -> InputError:
     return e
 
 
-def load_cases(files, keyword: str | None = None, require_expect: bool = True, update: bool = False) -> list[SuiteCase]:
-    """Parse, expand and filter; attach each case's baselines (read once per file)."""
+def load_cases(files, keyword: str | None = None, require_expect: bool = True, update: bool = False,
+               sets=()) -> list[SuiteCase]:
+    """Parse (with ``sets``, ``--set KEY=VALUE``, applied), expand and filter; attach each case's baselines
+    (read once per file)."""
     from kafsim.orchestrator.assessments import read_baseline
-    from kafsim.orchestrator.scenario import parse_scenario
+    from kafsim.orchestrator.scenario import check_sets_against_sweep, parse_scenario
     from kafsim.orchestrator.sweep import expand
     cases = []
     for f, source in files:
         try:
-            sc = parse_scenario(f.read_text(), f.stem, f)
+            sc = parse_scenario(f.read_text(), f.stem, f, sets)
+            check_sets_against_sweep(sc)
             if require_expect and not sc.expect:
                 raise InputError("expect", None, "at least one [[expect]] block in a file given to kafsim test",
                                  "this scenario asserts nothing")

@@ -85,8 +85,10 @@ class Case:
 
     @property
     def rerun_command(self) -> str:
+        import shlex
         src = self.source or self.scenario.name
-        return f"kafsim run {src} --case {self.index}" if self.from_sweep else f"kafsim run {src}"
+        sets = "".join(f" --set {shlex.quote(s)}" for s in getattr(self.scenario, "sets", ()))
+        return f"kafsim run {shlex.quote(src)}{' --case ' + str(self.index) if self.from_sweep else ''}{sets}"
 
 
 def _short(v) -> str:
@@ -104,37 +106,19 @@ def case_seed(sweep_seed: int, index: int) -> int:
 # ------------------------------------------------------------------ setting one key in the TOML data
 def set_key(data: dict, key: str, value) -> dict:
     """A copy of scenario TOML ``data`` with ``key`` (a sweep key path) set to ``value``."""
-    out = copy.deepcopy(data)
-    m = _FAULT_KEY.match(key)
-    if m:
-        i, name = int(m.group(1)), m.group(2)
-        faults = out.get("faults", [])
-        if not isinstance(faults, list) or i >= len(faults):
-            raise InputError(f'sweep."{key}"', value, f"a key of an existing [[faults]] entry (the scenario has "
-                                                      f"{len(faults) if isinstance(faults, list) else 0})")
-        faults[i][name] = value
-        return out
-    if key == "subject":
-        out.setdefault("subject", {})["preset"] = value
-        return out
-    section, dot, name = key.partition(".")
-    if not dot or section not in _SECTIONS or not name or "." in name:
-        raise InputError(f'sweep."{key}"', value,
-                         "a scenario key path: subject, subject.<key>, scenario.<key>, plant.<param>, "
-                         "controller.<param>, quantisation.<key> or faults[i].<key>")
-    if section == "scenario" and name in _FIXED_SCENARIO_KEYS:
-        raise InputError(f'sweep."{key}"', value, "a key that parametrises the session (not name or description)")
-    table = out.setdefault(section, {})
-    if not isinstance(table, dict):
-        raise InputError(section, table, "a table")
-    table[name] = value
-    return out
+    from kafsim.orchestrator.scenario import set_path
+    if _FAULT_KEY.match(key) or key == "subject" or key.partition(".")[0] in _SECTIONS:
+        return set_path(data, key, value, where=f'sweep."{key}"', fixed=_FIXED_SCENARIO_KEYS)
+    raise InputError(f'sweep."{key}"', value,
+                     "a scenario key path: subject, subject.<key>, scenario.<key>, plant.<param>, "
+                     "controller.<param>, quantisation.<key> or faults[i].<key>")
 
 
 def _case_scenario(base, data: dict):
     from kafsim.orchestrator.scenario import scenario_from_data
     sc = scenario_from_data(data, base.name, base.text, base.path)
     sc.expect = base.expect
+    sc.sets = base.sets
     return sc
 
 
@@ -263,7 +247,8 @@ def case_of(sc, index: int, source: str = "") -> Case:
     except InputError as exc:
         raise InputError(exc.field, exc.value, exc.allowed,
                          f"case {index} of the sweep: {', '.join(f'{k}={_short(v)}' for k, v in params.items())}") from None
-    case_sc.text = (f"# kafsim sweep case {index} of {total} (rerun: kafsim run {source or sc.name} --case {index}): "
+    case_sc.text = (f"# kafsim sweep case {index} of {total} (rerun: kafsim run {source or sc.name} --case {index}"
+                    + "".join(f" --set {s}" for s in sc.sets) + "): "
                     f"{', '.join(f'{k} = {v!r}' for k, v in params.items())}"
                     + (f" (seed {seed})" if sweep.monte_carlo else "") + "\n" + sc.text)
     return Case(index, seed if sweep.monte_carlo else None, params, case_sc, total, source, True)

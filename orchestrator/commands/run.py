@@ -17,7 +17,11 @@ import numpy as np
 
 from kafsim.orchestrator.errors import InputError, check_range
 
-__all__ = ["register"]
+__all__ = ["register", "add_set_option", "PASSIVE_VERDICT"]
+
+#: the verdict cell of psi, the passive S/P joint: it has no motor (paper sec. 2), so no reference to
+#: track (no RMS, no Figure 11 bound) and no current; its torque is the spring's (eq. 7)
+PASSIVE_VERDICT = "passive, no motor: no RMS, bound or current"
 
 
 def register(sub):
@@ -46,12 +50,20 @@ def register(sub):
     p.add_argument("--no-record", action="store_true", help="do not write an MCAP recording")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     p.add_argument("--case", type=int, metavar="N", help="case N of the scenario's [sweep] (as kafsim sweep/test ran it)")
+    add_set_option(p)
     p.set_defaults(func=run)
+
+
+def add_set_option(p):
+    """``--set KEY=VALUE`` (repeatable): a scenario key set without editing the file (docs/scenarios.md)."""
+    p.add_argument("--set", dest="sets", action="append", default=[], metavar="KEY=VALUE",
+                   help="set a key of the scenario file, as its key path and a TOML value, e.g. "
+                        "--set plant.R_theta=0.9 --set subject.mass=80 (repeatable; checked like the file)")
 
 
 def _resolve(args):
     from kafsim.orchestrator.scenario import load_scenario
-    sc = load_scenario(args.scenario)
+    sc = load_scenario(args.scenario, getattr(args, "sets", ()))
     sc = _select_case(args, sc)
     if args.subject is not None:
         if args.subject not in (1, 2, 3):
@@ -83,7 +95,10 @@ def _resolve(args):
 
 def _select_case(args, sc):
     """``--case N``: the scenario of case N of its [sweep] (kafsim.orchestrator.sweep)."""
+    from kafsim.orchestrator.scenario import check_sets_against_sweep
     from kafsim.orchestrator.sweep import case_of
+    if args.case is not None:
+        check_sets_against_sweep(sc)
     case = args._case = case_of(sc, args.case if args.case is not None else 0, args.scenario)
     if args.case is not None and sc.sweep is not None:
         print(f"case {case.index} of {case.total}: {case.label}" + (f" (seed {case.seed})" if case.seed is not None else ""))
@@ -114,6 +129,7 @@ def _print_expectations(args, sc, res, summary):
 
 def run(args) -> int:
     from kafsim.orchestrator.output import atomic_write_text, progress, save_figure
+    from kafsim.orchestrator.scenario import subject_text
     from kafsim.orchestrator.session import run_session, session_length_s, controller_parameters, summarise
 
     sc = _resolve(args)
@@ -126,7 +142,7 @@ def run(args) -> int:
     length = args.duration or sc.duration_s or session_length_s(controller_parameters(sc))
     recorder, rec_path = _recorder(args, sc)
     try:
-        with progress(f"{sc.name} (subject {sc.subject or 'custom'})", round(length * 1e6 / sc.tick_us),
+        with progress(f"{sc.name} ({subject_text(sc)})", round(length * 1e6 / sc.tick_us),
                       quiet=args.quiet) as advance:
             res = run_session(sc, controller=args.controller,
                               duration_s=args.duration, recorder=recorder, progress=advance,
@@ -145,7 +161,9 @@ def run(args) -> int:
         save_figure(args.plot, lambda fig: _plot(fig, res), size=(12, 10))
         print(f"wrote {args.plot}")
     if rec_path is not None:
-        print(f"recording: {rec_path}\nview it:   kafsim view {rec_path}")
+        import shlex
+        from kafsim.orchestrator.output import kafsim_command
+        print(f"recording: {rec_path}\nview it:   {kafsim_command()} view {shlex.quote(str(rec_path))}")
     if res.error is not None:
         print(f"kafsim run: error: {res.error}", file=sys.stderr)
     return res.exit_code
@@ -170,14 +188,15 @@ def _print_report(res, summary):
     for j in ("theta", "phi", "alpha", "psi"):
         rms = summary["rms_deg"].get(j)
         bound = PAPER_RMS_BOUNDS_DEG.get(j)
-        verdict = "" if rms is None else ("meets" if rms < bound else "EXCEEDS")
+        verdict = PASSIVE_VERDICT if rms is None else ("meets" if rms < bound else "EXCEEDS")
         if summary["motor_limited"].get(j):
             verdict += " (motor-limited" + (": see paper-sim-phi-motor)" if j == "phi" else ")")
         lo, hi = summary["rom_deg"][j]
         rows.append([j, "-" if rms is None else f"{rms:.3f}", f"< {bound}" if bound else "-", verdict,
                      f"{summary['peak_torque_nm'][j]:.2f}", f"{currents[j]:.3f}" if j in currents else "-",
                      f"{lo:.1f} .. {hi:.1f}"])
-    print_table(f"Session {summary['scenario']}, subject {summary['subject'] if summary['subject'] else 'custom'} "
+    from kafsim.orchestrator.scenario import subject_text
+    print_table(f"Session {summary['scenario']}, {subject_text(res.scenario)} "
                 f"(tick {summary['tick_s'] * 1e3:g} ms, {res.scenario.order} order)",
                 ["joint", "RMS error (deg)", "Fig. 11", "verdict", "peak torque (N m)", "peak current (A)",
                  "ROM (deg)"], rows, left=("verdict",))
@@ -223,4 +242,5 @@ def _plot(fig, res):
     ax.grid(alpha=0.3)
     for ax in axes[3]:
         ax.set_xlabel("time (s)")
-    fig.suptitle(f"{res.scenario.name}, subject {res.scenario.subject}: reference vs measured (cf. paper Figures 11, 14)")
+    from kafsim.orchestrator.scenario import subject_text
+    fig.suptitle(f"{res.scenario.name}, {subject_text(res.scenario)}: reference vs measured (cf. paper Figures 11, 14)")

@@ -41,6 +41,8 @@ def register(sub):
     p.add_argument("scenario", metavar="SCENARIO", help="a preset or a TOML file with [sweep]")
     p.add_argument("--out", required=True, metavar="FILE.csv|FILE.parquet", help="where the rows go")
     add_execution_options(p)
+    from kafsim.orchestrator.commands.run import add_set_option
+    add_set_option(p)
     p.add_argument("--plot", metavar="FILE.png", help="heatmap / lines / Monte Carlo histograms and scatter")
     p.add_argument("--record-failures", metavar="DIR", help="MCAP recordings of the cases that failed or tripped")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
@@ -125,8 +127,8 @@ def run(args) -> int:
     parse_scheduler(args.scheduler)
     if args.jobs is not None and args.jobs < 1:
         raise InputError("--jobs", args.jobs, "a whole number >= 1")
-    sc = load_scenario(args.scenario)
-    cases = load_cases([(sc.path, args.scenario)], require_expect=False)
+    sc = load_scenario(args.scenario, args.sets)
+    cases = load_cases([(sc.path, args.scenario)], require_expect=False, sets=args.sets)
     assessed = bool(sc.expect)
     fmus = fmu_set()
     t0 = time.perf_counter()

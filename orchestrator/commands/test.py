@@ -34,6 +34,8 @@ def register(sub):
     p.add_argument("paths", nargs="*", metavar="PATH", help="scenario files or folders (default: scenarios/)")
     p.add_argument("-k", dest="keyword", metavar="TEXT", help="only the cases whose id contains TEXT")
     add_execution_options(p)
+    from kafsim.orchestrator.commands.run import add_set_option
+    add_set_option(p)
     p.add_argument("--junit", metavar="FILE", help="write JUnit XML (GitHub, GitLab, Jenkins)")
     p.add_argument("--report", metavar="DIR", help="write DIR/index.md, and a PNG and the MCAP of each failed case")
     p.add_argument("--update-baselines", action="store_true",
@@ -61,7 +63,7 @@ def run(args) -> int:
     if not files:
         raise InputError("PATH", " ".join(args.paths) or "scenarios/", "paths holding scenario files with [[expect]]",
                          "none found")
-    cases = load_cases(files, args.keyword, update=args.update_baselines)
+    cases = load_cases(files, args.keyword, update=args.update_baselines, sets=args.sets)
     if not cases:
         raise InputError("-k", args.keyword, "text that appears in a case id", "no case selected")
     fmus = fmu_set()

@@ -268,12 +268,15 @@ def session_summary(s: SessionData) -> dict:
 
 
 def _subject(s: SessionData):
-    """The subject preset (1-3), "custom" (mass/height given), or "?" when the recording does not say."""
+    """The subject preset (1-3), "custom 80 kg, 1.7 m" (mass/height given: the values used), or "?"
+    when the recording does not say."""
     if "plant_parameters" not in s.metadata:
         return s.metadata.get("subject", "?")
     try:
         p = json.loads(s.metadata["plant_parameters"])
-        return int(p["subject"]) if p.get("subject") else "custom"
+        if p.get("subject"):
+            return int(p["subject"])
+        return f"custom {float(p['mass']):g} kg, {float(p['height']):g} m"
     except (ValueError, KeyError, TypeError):
         return s.metadata.get("subject", "?")
 
@@ -605,7 +608,7 @@ def _properties(rec, sessions: list[SessionData]) -> None:
     for s in sessions:
         values = session_identity(s)
         subject = values["subject"]
-        named = subject not in ("None", "custom", "?")
+        named = subject not in ("None", "?") and not subject.startswith("custom")
         names.append(f"{values['scenario']} s{subject}" if named else values["scenario"])
         rec.send_property(f"session {s.label}".strip(), rr.AnyValues(**values))
         rec.send_property(f"scenario TOML {s.label}".strip(), rr.AnyValues(toml=s.scenario_toml or "(not stored)"))
