@@ -1,6 +1,8 @@
 """``kafsim device``: the controller board on a serial port (real or emulated).
 
-    kafsim device ports                 list serial ports (the Due's native port is marked)
+    kafsim device ports                 list the serial ports pyserial finds, with USB ids; an Arduino
+                                        Due is marked (native port 2341:003e, programming port
+                                        2341:003d, both /dev/ttyACM*)
     kafsim device hello PORT            the board's HELLO: firmware, version, layout hash, tick
     kafsim device emulate [--target host|qemu]
                                         run the emulated board on a pty until Ctrl-C, SIGTERM or
@@ -16,7 +18,7 @@ import argparse
 import signal
 import sys
 
-__all__ = ["register", "DUE_USB_IDS"]
+__all__ = ["register", "DUE_USB_IDS", "DUE_HINT"]
 
 #: Arduino Due USB ids (vendor 0x2341): native port and programming port (16U2)
 DUE_USB_IDS = {(0x2341, 0x003E): "Arduino Due native USB port (use this one)",
@@ -60,18 +62,30 @@ def _no_subcommand(parser) -> int:
     return 2
 
 
+#: how an Arduino Due appears, printed by ``kafsim device ports`` (docs/hil.md)
+DUE_HINT = ("an Arduino Due appears as /dev/ttyACM<N> with USB id 2341:003e (its native USB port: the one "
+            "the bridge uses) or 2341:003d (its programming port); see docs/hil.md")
+
+
 def run_ports(args) -> int:
     from serial.tools import list_ports
 
     ports = sorted(list_ports.comports(), key=lambda p: p.device)
+    print("serial ports of this machine (pyserial's list: built-in UARTs /dev/ttyS*, USB serial "
+          "/dev/ttyUSB* and /dev/ttyACM*), with their USB id VID:PID where they have one:")
     if not ports:
-        print("no serial ports found (the emulated board: kafsim device emulate)")
-        return 0
+        print("  none found")
+    due = False
     for p in ports:
         note = DUE_USB_IDS.get((p.vid, p.pid), "")
-        desc = p.description if p.description and p.description != "n/a" else ""
-        hwid = p.hwid if p.hwid and p.hwid != "n/a" else ""
-        print("  ".join(x for x in (p.device, desc, hwid, f"<- {note}" if note else "") if x))
+        due = due or bool(note)
+        desc = p.description if p.description and p.description not in ("n/a", p.device, p.name) else ""
+        usb = f"USB {p.vid:04x}:{p.pid:04x}" if p.vid is not None and p.pid is not None else \
+            "no USB id (a built-in or virtual UART, not a board)"
+        print("  " + "  ".join(x for x in (p.device, desc, usb, f"<- {note}" if note else "") if x))
+    if not due:
+        print(f"no Arduino Due among them: {DUE_HINT}")
+    print("without a board: kafsim device emulate (the emulated board on a pty)")
     return 0
 
 

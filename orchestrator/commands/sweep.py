@@ -164,22 +164,52 @@ def run(args) -> int:
     if args.plot and rows:
         save_figure(args.plot, lambda fig: plot_sweep(fig, sc, rows), size=(12, 8))
         print(f"wrote {args.plot}")
-    n_trip = sum(1 for r in rows if r["outcome"] == "safety_trip")
     n_err = sum(1 for r in rows if r["error"] or r["outcome"] == "error")
     n_fail = sum(1 for r in rows if assessed and not r["passed"])
-    print(f"outcomes: {len(rows) - n_trip - n_err} completed, {n_trip} safety trips, {n_err} errors"
-          + (f"; [[expect]]: {len(rows) - n_fail} passed, {n_fail} failed" if assessed else ""))
-    for c in bad:
-        r = results[c.key]
-        why = r.error or (r.failures[0][3] if r.failures else f"outcome {r.summary['outcome']}")
-        label = f" ({c.case.label})" if c.case.label else ""
-        print(f"  case {c.index}{label}: {why}\n    rerun: {c.case.rerun_command}")
+    print(outcome_counts(rows, assessed))
+    failed = [c for c in cases if c.key in results and not results[c.key].passed]
+    print_failures(failed, results, assessed, {k for k, _, _ in sc.sweep.draws} if sc.sweep else ())
     for p in recorded:
         print(f"recording: {p}")
     if outcome.interrupted:
         print(f"kafsim sweep: interrupted; wrote the {len(rows)} rows finished", file=sys.stderr)
         return 130
     return 1 if n_err or n_fail else 0
+
+
+#: at most this many failed cases are listed (with their rerun commands); the CSV has every case
+LIST_MAX = 20
+
+
+def outcome_counts(rows: list[dict], assessed: bool) -> str:
+    """``outcomes: 238 safety_trip, 2 completed; [[expect]]: 240 passed, 0 failed``."""
+    from collections import Counter
+    counts = Counter("error" if r["error"] else r["outcome"] for r in rows)
+    text = "outcomes: " + (", ".join(f"{n} {o}" for o, n in counts.most_common()) or "none")
+    if assessed:
+        n_fail = sum(1 for r in rows if not r["passed"])
+        text += f"; [[expect]]: {len(rows) - n_fail} passed, {n_fail} failed"
+    return text
+
+
+def print_failures(failed, results, assessed: bool, drawn_keys=()) -> None:
+    """The cases that failed ([[expect]] failed or the case could not run; without [[expect]]: did not
+    complete), each with why and the command that reruns it alone. The drawn values are in the CSV,
+    not here: a label names only the [sweep] list values."""
+    if not failed:
+        return
+    what = "failed their [[expect]] or could not run" if assessed else "did not complete"
+    print(f"{len(failed)} case{'s' if len(failed) != 1 else ''} {what}"
+          + (f" (the first {LIST_MAX} below; every case is a row of the output)" if len(failed) > LIST_MAX else "")
+          + ":")
+    for c in failed[:LIST_MAX]:
+        r = results[c.key]
+        why = r.error or (r.failures[0][3] if r.failures else f"outcome {r.summary['outcome']}")
+        listed = {k: v for k, v in c.case.params.items() if k not in drawn_keys}
+        label = ", ".join(f"{k}={v}" for k, v in listed.items())
+        drawn = len(c.case.params) - len(listed)
+        label += (", " if label and drawn else "") + (f"{drawn} drawn values: see the output" if drawn else "")
+        print(f"  case {c.index}{f' ({label})' if label else ''}: {why}\n    rerun: {c.case.rerun_command}")
 
 
 # ------------------------------------------------------------------ the plot a person wants
