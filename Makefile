@@ -27,6 +27,9 @@ SYSTEM_PACKAGES += gcc-mingw-w64-x86-64 wine64 libtbb12
 # issue 14, processor in the loop: the firmware built for the Due's Cortex-M3 (cross compiler and
 # newlib) and run in QEMU's mps2-an385 machine (tests/test_pil.py, make pil-report)
 SYSTEM_PACKAGES += gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
+# issue 22: a real browser for `kafsim view --web` (tests/test_view_web.py: headless chromium loads the
+# Rerun web viewer's URL and a screenshot shows the plots)
+SYSTEM_PACKAGES += chromium
 
 .PHONY: run test fmus clean system-deps pil-report
 

@@ -114,6 +114,9 @@ BLOCKS: tuple[Block, ...] = (
           "measured", _SESSION + ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",
           render="summary_keys:render"),
+    # issue 22: every key of a scenario file, from the schema the parser checks against
+    Block("scenario-keys", "docs/scenarios.md", "python benchmarks/scenario_doc.py", "exact",
+          render="scenario_doc:render"),
     Block("sweep-speed", "docs/cosimulation.md", "python benchmarks/bench_sweep.py --write-docs", "measured",
           ("benchmarks/bench_sweep.py", "orchestrator/runner.py")),
     Block("protocol-params", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",

@@ -182,7 +182,7 @@ _FAULT_JOINTS = "theta, phi, alpha (stuck_encoder, encoder_jump: also psi)"
 #: [quantisation] come from the FMUs' variable tables and the controller's parameter table)
 SCHEMA: tuple[Key, ...] = (
     Key("scenario.name", "str", "", "the file's stem", "the scenario's name (run header, recording name)"),
-    Key("scenario.description", "str", "", "\"\"", "one line on what the session is"),
+    Key("scenario.description", "str", "", "", "one line on what the session is"),
     Key("scenario.duration_s", "float", "s", "until the session finishes",
         "stop after this much simulated time (kafsim run --duration overrides it)", 0.0, 36000.0, lo_open=True),
     Key("scenario.tick_us", "int", "us", 1000, "the firmware tick, also the co-simulation step", 100, 100000),
@@ -209,7 +209,7 @@ SCHEMA: tuple[Key, ...] = (
         "standard deviation of white noise on every current-sensor output (adc_noise_sd_<joint> per channel)",
         0.0, 1.0),
     Key("quantisation.seed", "int", "", 0, "seed of the ADC noise (a sweep's Monte Carlo sets it per case)",
-        0, 2**63 - 1),
+        0, 2**63 - 1, allowed=">= 0, < 2^63"),
     Key("faults[i].kind", "str", "", "(required)", "what fails (orchestrator/manipulators.py)", choices=FAULT_KINDS),
     Key("faults[i].t_s", "float", "s", "(required)", "when the fault starts (simulated time)", 0.0, None),
     Key("faults[i].until_s", "float", "s", "the end of the session", "when the fault ends",
