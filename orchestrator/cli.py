@@ -55,7 +55,9 @@ def main(argv: list[str] | None = None) -> int:
         parser.print_help()
         return 2
     try:
-        return int(args.func(args) or 0)
+        code = int(args.func(args) or 0)
+        sys.stdout.flush()           # a closed pipe shows here, not in Python's flush at exit
+        return code
     except KafsimError as exc:
         print(f"kafsim {args.command}: error: {exc}", file=sys.stderr)
         return exc.exit_code

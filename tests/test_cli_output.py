@@ -24,17 +24,22 @@ SCRIPT = Path(sys.executable).parent / "kafsim"
 
 
 # ------------------------------------------------------------------ a closed pipe
-def test_run_into_a_pipe_closed_early_ends_quietly():
-    """The reader goes away after the first line (as ``| head -1`` does); the session's report then
-    meets a closed pipe, which must end the process without a traceback."""
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "run", "paper-sim", "--duration", "0.3",
-                             "--no-record", "--quiet"], cwd=REPO, stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    first = proc.stdout.readline()                  # the [sweep] note, printed before the session runs
-    assert b"[sweep]" in first
-    proc.stdout.close()
+@pytest.mark.parametrize("args", [
+    ["run", "paper-sim", "--duration", "0.3", "--no-record", "--quiet"],        # rich's table meets the pipe
+    ["sweep", "{sweep}", "--out", "{out}", "--jobs", "1", "--quiet"],           # print(), flushed at the end
+])
+def test_output_into_a_pipe_closed_early_ends_quietly(args, tmp_path):
+    """The reader of stdout goes away (as ``| head -1`` does once it has its line) before kafsim
+    writes: the process must end without a traceback or an "Exception ignored" message."""
+    f = tmp_path / "sw.toml"
+    f.write_text('[scenario]\nname = "s"\nduration_s = 0.1\n[sweep]\n"plant.k_theta" = [3.0, 4.0]\n')
+    args = [a.format(sweep=f, out=tmp_path / "rows.csv") for a in args]
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", *args], cwd=REPO,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE)
+    proc.stdout.close()                              # long before the first line: start-up takes a second
     err = proc.stderr.read().decode()
     code = proc.wait(timeout=300)
-    assert "Traceback" not in err and "BrokenPipeError" not in err, err
+    assert "Traceback" not in err and "BrokenPipeError" not in err and "Exception ignored" not in err, err
     assert err.strip() == ""
     assert code == 1
 
