@@ -14,7 +14,8 @@ def test_torques_writes_csv_table_and_plot(tmp_path):
     proc = kafsim("torques", "--subject", 2, "--trajectory", "sine", "--rate", 100, "--out", out, "--plot", png)
     assert proc.returncode == 0, proc.stderr
     rows = list(csv.reader(out.open()))
-    assert rows[0] == ["t", "theta", "phi", "alpha", "psi", "T_theta", "T_phi", "T_alpha", "T_psi"]
+    assert rows[0] == ["t_s", "theta_deg", "phi_deg", "alpha_deg", "psi_deg", "T_theta_Nm", "T_phi_Nm", "T_alpha_Nm",
+                       "T_psi_Nm"]                     # issue 22: each column names its unit
     assert len(rows) == 1 + 1501                       # one 15 s period at 100 Hz, both ends
     first, last = rows[1], rows[-1]
     assert float(first[0]) == 0.0 and float(last[0]) == pytest.approx(15.0)
@@ -23,6 +24,8 @@ def test_torques_writes_csv_table_and_plot(tmp_path):
     peak = max(abs(float(r[5])) for r in rows[1:])
     assert peak == pytest.approx(29.0, rel=0.03)
     assert "T_theta" in proc.stdout and f"{peak:.2f}" in proc.stdout
+    theta = next(ln for ln in proc.stdout.splitlines() if "T_theta" in ln)
+    assert f"{100 * (peak / 29.0 - 1):+.1f}%" in theta      # subject 2 is the paper's (Table 1) subject
     assert png.stat().st_size > 10000 and png.read_bytes()[:4] == b"\x89PNG"
 
 
@@ -64,3 +67,43 @@ def test_bad_param_file_names_the_key(tmp_path):
     assert_clean_input_error(kafsim("torques", "--params", params), "motor.theta.RR", "unknown")
     params.write_text("this is = not toml [")
     assert_clean_input_error(kafsim("torques", "--params", params), "params", "TOML")
+
+
+@pytest.mark.parametrize("args,who", [
+    (["--subject", "3"], "subject 3 (85 kg, 1.9 m)"),
+    (["--subject", "1"], "subject 1 (45 kg, 1.5 m)"),
+    (["--subject", "2", "--mass", "80"], "subject 2 with 80 kg, 1.7 m"),
+])
+def test_paper_figure_is_compared_only_for_the_table_1_subject(args, who):
+    """Issue 22: the paper's 29 N m is the Table 1 subject's (65 kg, 1.7 m; sec. 4.1 / Figure 9):
+    any other subject shows no percentage, and says why."""
+    proc = kafsim("torques", *args)
+    assert proc.returncode == 0, proc.stderr
+    text = " ".join(proc.stdout.split())
+    assert f"Peak joint torques, eq. 17 trajectory, {who}" in text
+    theta = next(ln for ln in proc.stdout.splitlines() if "T_theta" in ln)
+    assert "%" not in proc.stdout and " 29 " not in theta
+    assert "Table 1 subject" in theta
+    phi = next(ln for ln in proc.stdout.splitlines() if "T_phi" in ln)
+    assert "the paper gives no figure" in phi
+
+
+@pytest.mark.parametrize("subject,paper_line", [(3, False), (2, True)])
+def test_torque_plot_title_names_the_subject(subject, paper_line, tmp_path, monkeypatch, capsys):
+    """kafsim torques --plot: the figure it draws (caught in place of the PNG) names the subject and
+    draws the paper's line only for the paper's subject."""
+    from matplotlib.figure import Figure
+    from kafsim.orchestrator.cli import main
+    from kafsim.orchestrator.commands import torques
+    figs = []
+
+    def keep(path, draw, **kw):
+        fig = Figure()
+        draw(fig)
+        figs.append(fig)
+    monkeypatch.setattr(torques, "save_figure", keep)
+    assert main(["torques", "--subject", str(subject), "--rate", "20", "--plot", str(tmp_path / "p.png")]) == 0
+    m, h = {2: (65, 1.7), 3: (85, 1.9)}[subject]
+    assert f"subject {subject} ({m} kg, {h} m)" in figs[0]._suptitle.get_text()
+    labels = [ln.get_label() for ax in figs[0].axes for ln in ax.get_lines()]
+    assert ("paper: about 29 N m" in labels) == paper_line
