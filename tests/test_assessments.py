@@ -25,7 +25,7 @@ def _sc(extra: str, base: str = BASE):
 
 
 def _summary(**over):
-    s = {"scenario": "t", "subject": 2, "steps": 2000, "tick_s": 0.001,
+    s = {"scenario": "t", "subject": {"preset": 2, "mass_kg": 65.0, "height_m": 1.7}, "steps": 2000, "tick_s": 0.001,
          "rms_deg": {"theta": 0.5, "phi": 4.895123, "alpha": 0.3},
          "peak_torque_nm": {"theta": 10.0, "phi": 2.0, "alpha": 3.0, "psi": 0.5},
          "peak_current_a": {"theta": 5.0, "phi": 0.1, "alpha": 0.4},

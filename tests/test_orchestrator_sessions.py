@@ -229,7 +229,8 @@ def test_cli_run_writes_the_exact_summary(tmp_path, fmus):
     assert proc.returncode == 0, proc.stderr
     s = json.loads(out.read_text())
     assert set(s) == SUMMARY_KEYS
-    assert s["scenario"] == "paper-sim" and s["subject"] == 2 and s["steps"] == 2000 and s["tick_s"] == 0.001
+    assert s["scenario"] == "paper-sim" and s["steps"] == 2000 and s["tick_s"] == 0.001
+    assert s["subject"] == {"preset": 2, "mass_kg": 65.0, "height_m": 1.7}      # issue 22: the patient that ran
     assert s["realtime"] is None   # only with --realtime (tests/test_realtime.py)
     assert set(s["rms_deg"]) == {"theta", "phi", "alpha"}
     assert set(s["peak_torque_nm"]) == {"theta", "phi", "alpha", "psi"}

@@ -158,9 +158,13 @@ def test_web_viewer_shows_the_plots_in_a_real_browser(recording, tmp_path):
             time.sleep(0.5)
         assert not _listening(web_port) and not _listening(grpc_port), "the viewer outlived kafsim view"
     finally:
-        if view.poll() is None:
-            view.kill()
-            view.wait()
+        if view.poll() is None:                      # SIGTERM: kafsim stops its viewer's process group too
+            view.terminate()
+            try:
+                view.wait(timeout=60)
+            except subprocess.TimeoutExpired:
+                view.kill()
+                view.wait()
 
 
 def test_plot_detector_sees_no_plots_on_a_blank_page():
