@@ -249,7 +249,7 @@ def test_cli_fault_run_exits_3_and_records(tmp_path, fmus):
     s = json.loads(out.read_text())
     assert any(e["level"] == "ERROR" and "safety trip" in e["text"] for e in s["events"])
     assert s["recording"] == str(rec) and rec.stat().st_size > 0
-    assert f"kafsim view {rec}" in proc.stdout
+    assert f" view {rec}" in proc.stdout and "view it:" in proc.stdout   # a command that runs as printed (issue 22)
     ins = kafsim("inspect", rec, "--json")
     assert ins.returncode == 0, ins.stderr
     got = json.loads(ins.stdout)
