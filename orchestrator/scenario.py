@@ -27,12 +27,13 @@ import tomllib
 from dataclasses import dataclass, field, replace
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.manipulators import FAULT_KINDS, Fault
 from kafsim.orchestrator.transforms import QuantisationConfig
 
 __all__ = ["SCENARIO_DIR", "Scenario", "Key", "SCHEMA", "SCHEMA_BY_PATH", "load_scenario", "parse_scenario",
-           "parse_set", "set_path", "apply_sets", "preset_names", "subject_values", "subject_text"]
+           "parse_set", "set_path", "apply_sets", "preset_names", "subject_values", "subject_text", "CONTROLLER_KINDS",
+           "check_controller_kind"]
 
 #: the presets: package data of :mod:`kafsim.scenarios` (``scenarios/`` in the repository)
 SCENARIO_DIR = Path(importlib.resources.files("kafsim.scenarios"))
@@ -46,6 +47,17 @@ SUBJECT_KEYS = ("subject", "mass", "height")
 ENC_JOINTS = ("theta", "phi", "alpha", "psi")
 MOTOR_JOINTS = ("theta", "phi", "alpha")
 
+
+
+#: the controller backends a session can have in the loop (kafsim.sessions.backends makes them)
+CONTROLLER_KINDS = ("fmu", "emulator", "qemu", "serial:PORT[@BAUD]")
+
+
+def check_controller_kind(field: str, kind: str) -> str:
+    """``kind`` if it names a controller backend of :data:`CONTROLLER_KINDS`, else an InputError naming ``field``."""
+    if kind in CONTROLLER_KINDS[:-1] or (kind.startswith("serial:") and len(kind) > len("serial:")):
+        return kind
+    raise InputError(field, kind, ", ".join(CONTROLLER_KINDS[:-1]) + " or " + CONTROLLER_KINDS[-1])
 
 def preset_names() -> list[str]:
     return sorted(p.stem for p in SCENARIO_DIR.glob("*.toml"))
@@ -190,7 +202,7 @@ SCHEMA: tuple[Key, ...] = (
         choices=("firmware", "jacobi")),
     Key("scenario.controller", "str", "", "fmu",
         "the controller: the FMU, the emulated board, the firmware in QEMU, a real board (docs/hil.md)",
-        allowed="fmu, emulator, qemu, serial:PORT[@BAUD]"),
+        allowed=", ".join(CONTROLLER_KINDS)),
     Key("subject.preset", "int", "", "2 (without mass and height)",
         "subject preset of paper sec. 4.2: 1 = 45 kg / 1.5 m, 2 = 65 kg / 1.7 m (Table 1), 3 = 85 kg / 1.9 m",
         choices=(1, 2, 3)),
@@ -242,7 +254,7 @@ def _board_table():
 
 
 def _controller_table():
-    from kafsim.hw_bridge.firmware.controller_params import PARAMS
+    from kafsim.fmus.controller.params import PARAMS
     return {p.name: p for p in PARAMS}
 
 
@@ -373,11 +385,7 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
     if "order" in s:
         sc.order = K["scenario.order"].check(s["order"])
     if "controller" in s:
-        kind = K["scenario.controller"].check(s["controller"])
-        if kind not in ("fmu", "emulator", "qemu") and not (kind.startswith("serial:") and len(kind) > len("serial:")):
-            raise InputError("scenario.controller", kind,
-                             "fmu, emulator, qemu or serial:PORT[@BAUD] (as kafsim run --controller)")
-        sc.controller_kind = kind
+        sc.controller_kind = check_controller_kind("scenario.controller", K["scenario.controller"].check(s["controller"]))
 
     subj = _table("subject", data.get("subject", {}))
     _no_unknown("subject", subj, _keys_of("subject"))
@@ -402,7 +410,7 @@ def scenario_from_data(data: dict, name: str, text: str = "", path: Path | None 
 
     ctrl = _table("controller", data.get("controller", {}))
     ctable = _controller_table()
-    from kafsim.hw_bridge.firmware.controller_params import PRESETS as GAIN_PRESETS
+    from kafsim.fmus.controller.params import PRESETS as GAIN_PRESETS
     for k, v in ctrl.items():
         p = f"controller.{k}"
         if k == "gains":

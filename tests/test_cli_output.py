@@ -34,7 +34,7 @@ def test_output_into_a_pipe_closed_early_ends_quietly(args, tmp_path):
     f = tmp_path / "sw.toml"
     f.write_text('[scenario]\nname = "s"\nduration_s = 0.1\n[sweep]\n"plant.k_theta" = [3.0, 4.0]\n')
     args = [a.format(sweep=f, out=tmp_path / "rows.csv") for a in args]
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", *args], cwd=REPO,
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", *args], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     proc.stdout.close()                              # long before the first line: start-up takes a second
     err = proc.stderr.read().decode()
@@ -53,7 +53,7 @@ class _Port:
 
 def _ports(monkeypatch, capsys, ports):
     from serial.tools import list_ports
-    from kafsim.orchestrator.cli import main
+    from kafsim.cli import main
     monkeypatch.setattr(list_ports, "comports", lambda: ports)
     assert main(["device", "ports"]) == 0
     return capsys.readouterr().out
@@ -171,7 +171,7 @@ def test_view_hint_after_a_run_is_a_command_that_runs_as_printed(tmp_path):
 
 
 def test_kafsim_command_follows_how_kafsim_was_started(monkeypatch):
-    from kafsim.orchestrator import output
+    from kafsim import terminal as output
     monkeypatch.setattr(sys, "argv", ["/opt/k env/bin/kafsim", "run"])
     assert output.kafsim_command() == "'/opt/k env/bin/kafsim'"
     monkeypatch.setattr(sys, "argv", ["kafsim", "run"])

@@ -93,8 +93,8 @@ def test_torque_plot_title_names_the_subject(subject, paper_line, tmp_path, monk
     """kafsim torques --plot: the figure it draws (caught in place of the PNG) names the subject and
     draws the paper's line only for the paper's subject."""
     from matplotlib.figure import Figure
-    from kafsim.orchestrator.cli import main
-    from kafsim.orchestrator.commands import torques
+    from kafsim.cli import main
+    from kafsim.cli.commands import torques
     figs = []
 
     def keep(path, draw, **kw):

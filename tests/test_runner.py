@@ -89,9 +89,42 @@ def test_junit_is_valid_against_the_schema_and_counts_tests_and_failures(suite_r
     assert "rerun: kafsim run cases/strict.toml --case 1" in cases[1].find("system-out").text
     quick = suites["cases/quick.toml"].find("testcase")
     assert quick.find("failure") is None and quick.get("name") == "quick"
+    assert suites["cases/quick.toml"].get("failures") == "0"        # issue 21: its own count only
     # the schema rejects what CI servers would: break one required attribute
     del cases[0].attrib["classname"]
     assert not schema.validate(doc)
+
+
+# issue 21, row "JUnit writer": each <testsuite> counts its own failures and errors; counting the
+# whole run made a passing suite report failures="2".
+def test_each_junit_suite_counts_only_its_own_failures_and_errors():
+    from types import SimpleNamespace
+
+    from lxml import etree
+
+    from kafsim.sessions.runner import CaseResult
+    from kafsim.sessions.suite import SuiteCase, junit_xml
+
+    def case(source, key, name):
+        sc = SimpleNamespace(scenario=SimpleNamespace(name=name), index=key, label="", from_sweep=False,
+                             rerun_command=f"kafsim run {source}", params={}, seed=None)
+        return SuiteCase(file=Path(source), source=source, case=sc, key=key)
+
+    ok = [("completed", "outcome", True, "completed", None)]
+    bad = [("expect[0]", "metric", False, "rms_deg.phi = 1 is not < 0.1", 1.0)]
+    summary = {"outcome": "completed", "stop_reason": "session finished", "steps": 10}
+    cases = [case("a.toml", 0, "a"), case("a.toml", 1, "a2"),              # both pass
+             case("b.toml", 2, "b"), case("b.toml", 3, "b2"), case("b.toml", 4, "b3"),   # 2 fail
+             case("c.toml", 5, "c"), case("c.toml", 6, "c2")]              # 1 error, 1 not run
+    results = {0: CaseResult(0, summary, ok), 1: CaseResult(1, summary, ok),
+               2: CaseResult(2, summary, bad), 3: CaseResult(3, summary, ok), 4: CaseResult(4, summary, bad),
+               5: CaseResult(5, error="a worker died 3 times while this case was unfinished")}
+    root = etree.fromstring(junit_xml(cases, results, 1.0).encode())
+    schema = etree.XMLSchema(etree.parse(str(XSD)))
+    assert schema.validate(root.getroottree()), schema.error_log
+    got = {s.get("name"): (s.get("tests"), s.get("failures"), s.get("errors")) for s in root.findall("testsuite")}
+    assert got == {"a.toml": ("2", "0", "0"), "b.toml": ("3", "2", "0"), "c.toml": ("2", "0", "2")}
+    assert (root.get("tests"), root.get("failures"), root.get("errors")) == ("7", "2", "2")
 
 
 def test_the_report_links_a_png_and_the_recording_of_each_failed_case(suite_run):
@@ -217,7 +250,7 @@ def test_a_local_cluster_runs_its_workers_without_the_profiler_and_with_a_slow_s
     processes (docs/cosimulation.md, "Execution"), and leaves the caller's Dask configuration as it was."""
     import dask
     import distributed  # noqa: F401 - its defaults enter Dask's configuration on import
-    from kafsim.orchestrator.runner import LOCAL_CLUSTER_CONFIG, Runner, fmu_set
+    from kafsim.sessions.runner import LOCAL_CLUSTER_CONFIG, Runner, fmu_set
     before = _worker_settings()
     with Runner(fmu_set(), scheduler="local:1") as r:
         r._get(2)
@@ -274,7 +307,7 @@ def _descendants(pid: int) -> dict[int, int]:
 
 def _start_sweep(d: Path, out: str):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
-    return subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "sweep", "long.toml", "--out", out,
+    return subprocess.Popen([sys.executable, "-m", "kafsim.cli", "sweep", "long.toml", "--out", out,
                              "--jobs", "2"], cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
                             start_new_session=True)
 
@@ -319,6 +352,36 @@ def test_a_killed_worker_costs_a_retry_not_the_sweep(long_sweep):
     assert _rows(d / "killed.csv") == ref                         # every row, and the same rows
 
 
+class _KillsItsWorker:
+    """Unpickled in a pool worker, it notes the attempt in ``log`` and SIGKILLs that worker (the
+    shell os.system starts has the worker as its parent): a case that always kills its worker."""
+
+    def __init__(self, log: Path):
+        self.log = log
+
+    def __reduce__(self):
+        return (os.system, (f"echo attempt >> '{self.log}'; kill -9 $PPID",))
+
+
+# issue 21, row "runner retry": a case whose worker always dies is run at most MAX_ATTEMPTS (3)
+# times; `>` for `>=` on the limit ran it 4 times.
+def test_a_case_that_always_kills_its_worker_runs_exactly_max_attempts_times(tmp_path):
+    from types import SimpleNamespace
+
+    from kafsim.sessions.runner import MAX_ATTEMPTS, CaseTask, Runner
+    assert MAX_ATTEMPTS == 3
+    log = tmp_path / "attempts.log"
+    task = CaseTask(case=SimpleNamespace(index=0), fmus=None, assessments=[_KillsItsWorker(log)])
+    with Runner(fmus=None, jobs=1, in_process=False) as runner:
+        out = runner.run([task])
+    runs = log.read_text().splitlines() if log.exists() else []
+    assert len(runs) == MAX_ATTEMPTS, f"the case ran {len(runs)} times"
+    r = out.results[0]
+    assert not r.passed and r.attempts == MAX_ATTEMPTS
+    assert r.error == f"a worker died {MAX_ATTEMPTS} times while this case was unfinished"
+    assert out.retried == [(0, "worker died")] * (MAX_ATTEMPTS - 1)
+
+
 def test_ctrl_c_cancels_and_still_writes_the_finished_rows(long_sweep):
     d, ref = long_sweep
     proc = _start_sweep(d, "interrupted.csv")
@@ -341,7 +404,7 @@ def test_ctrl_c_cancels_and_still_writes_the_finished_rows(long_sweep):
 
 def test_without_a_path_kafsim_test_uses_scenarios_here_else_the_installed_presets(tmp_path, monkeypatch):
     from kafsim.orchestrator.scenario import SCENARIO_DIR
-    from kafsim.orchestrator.suite import default_paths, discover
+    from kafsim.sessions.suite import default_paths, discover
     monkeypatch.chdir(tmp_path)
     assert default_paths() == [SCENARIO_DIR]
     presets = discover([])

@@ -39,7 +39,7 @@ def _data_with(path, value):
 def test_every_ranged_schema_key_is_checked_from_the_schema():
     """Each key with a range or choices in SCHEMA refuses the value just outside it, naming the key:
     the parser reads the range from the table the doc is generated from."""
-    from kafsim.orchestrator.errors import InputError
+    from kafsim.errors import InputError
     from kafsim.orchestrator.scenario import SCHEMA, scenario_from_data
     checked = 0
     for key in SCHEMA:
@@ -57,7 +57,7 @@ def test_every_ranged_schema_key_is_checked_from_the_schema():
 def test_every_schema_key_is_a_key_the_parser_accepts_and_no_other():
     """SCHEMA lists exactly the keys the parser knows in [scenario], [subject], [quantisation] (besides
     the board's tolerance keys) and [[faults]]."""
-    from kafsim.orchestrator.errors import InputError
+    from kafsim.errors import InputError
     from kafsim.orchestrator.scenario import SCHEMA, scenario_from_data
     for key in SCHEMA:
         table = key.path.partition(".")[0]
@@ -125,7 +125,7 @@ def test_set_applies_keys_of_every_table():
                                   "faults[0].joint=knee", "scenario.tick_us=1.5", "subject.mass=heavy"])
 def test_set_gives_the_message_of_the_same_value_in_the_file(spec, tmp_path):
     """A bad --set value is refused with exactly the message the same value gets in the file."""
-    from kafsim.orchestrator.errors import InputError
+    from kafsim.errors import InputError
     from kafsim.orchestrator.scenario import SCENARIO_DIR, load_scenario, parse_set, set_path
     base = "fault-stuck-encoder"
     key, value = parse_set(spec)
@@ -236,7 +236,7 @@ def test_header_plot_title_and_summary_name_a_custom_patient(tmp_path):
     assert "subject custom" not in header and "None" not in header
     # the plot title: the function kafsim run --plot draws with
     from matplotlib.figure import Figure
-    from kafsim.orchestrator.commands.run import _plot
+    from kafsim.cli.commands.run import _plot
     from kafsim.orchestrator.scenario import load_scenario
     from kafsim.orchestrator.session import run_session
     res = run_session(load_scenario(str(f)), duration_s=0.05)

@@ -40,7 +40,7 @@ def recording(tmp_path_factory):
 
 def test_view_without_a_display_says_so_and_offers_web_and_rrd_only(recording):
     env = {k: v for k, v in os.environ.items() if k not in ("DISPLAY", "WAYLAND_DISPLAY")}
-    proc = subprocess.run([sys.executable, "-m", "kafsim.orchestrator.cli", "view", str(recording)], cwd=REPO,
+    proc = subprocess.run([sys.executable, "-m", "kafsim.cli", "view", str(recording)], cwd=REPO,
                           env=env, capture_output=True, text=True, timeout=300)
     assert proc.returncode == 1
     assert "Traceback" not in proc.stderr and "EventLoopError" in proc.stderr   # named, not raised
@@ -125,7 +125,7 @@ def test_web_viewer_shows_the_plots_in_a_real_browser(recording, tmp_path):
     pytest.importorskip("tornado", reason="tornado (installed with kafsim[cluster]) drives Chromium's DevTools")
     pytest.importorskip("PIL", reason="Pillow (a matplotlib dependency) reads the screenshot")
     env = dict(os.environ, BROWSER="true")          # rerun must not try to open a browser of its own
-    view = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "view", str(recording), "--web"],
+    view = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "view", str(recording), "--web"],
                             cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         url = None

@@ -44,7 +44,7 @@ import threading
 import time
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError, KafsimError
+from kafsim.errors import InputError, KafsimError
 
 __all__ = ["register", "rerun_executable", "review_path", "APPLICATION_ID", "TIMELINE"]
 
@@ -81,7 +81,7 @@ def has_display() -> bool:
 
 def no_display_message(rrd: Path, recordings) -> str:
     args = " ".join(shlex.quote(str(r)) for r in recordings)
-    from kafsim.orchestrator.output import kafsim_command
+    from kafsim.terminal import kafsim_command
     k = kafsim_command()
     return (f"kafsim view: no display (DISPLAY and WAYLAND_DISPLAY are not set), so the Rerun viewer cannot open "
             f"its window (it would fail with winit's EventLoopError). The review is written: {rrd}.\n"

@@ -34,7 +34,8 @@ def kafsim_command() -> str:
         return "kafsim"
     spec = getattr(sys.modules.get("__main__"), "__spec__", None)
     if spec is not None and spec.name.startswith("kafsim"):
-        return f"{shlex.quote(sys.executable)} -m {spec.name}"
+        name = spec.name[: -len(".__main__")] if spec.name.endswith(".__main__") else spec.name
+        return f"{shlex.quote(sys.executable)} -m {name}"
     here = Path(sys.executable).parent / "kafsim"
     if here.is_file() and os.access(here, os.X_OK) and shutil.which("kafsim") != str(here):
         return shlex.quote(str(here))
