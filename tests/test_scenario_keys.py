@@ -238,7 +238,7 @@ def test_header_plot_title_and_summary_name_a_custom_patient(tmp_path):
     from matplotlib.figure import Figure
     from kafsim.cli.commands.run import _plot
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     res = run_session(load_scenario(str(f)), duration_s=0.05)
     fig = Figure()
     _plot(fig, res)
