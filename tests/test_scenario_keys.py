@@ -228,9 +228,12 @@ def test_header_plot_title_and_summary_name_a_custom_patient(tmp_path):
     f = tmp_path / "custom.toml"
     f.write_text('[scenario]\nname = "custom"\nduration_s = 0.2\n[subject]\nmass = 80.0\nheight = 1.75\n')
     out, png = tmp_path / "s.json", tmp_path / "p.png"
-    proc = kafsim("run", f, "--no-record", "--quiet", "--summary-json", out)
+    rec = tmp_path / "custom.mcap"
+    proc = kafsim("run", f, "--record", rec, "--quiet", "--summary-json", out)
     assert proc.returncode == 0, proc.stderr
     assert json.loads(out.read_text())["subject"] == {"preset": None, "mass_kg": 80.0, "height_m": 1.75}
+    view = kafsim("view", rec, "--rrd-only")            # the review names the values too
+    assert view.returncode == 0 and "custom, subject custom 80 kg, 1.75 m," in view.stdout, view.stdout
     header = " ".join(proc.stdout.split())
     assert "Session custom, custom subject 80 kg, 1.75 m" in header, proc.stdout
     assert "subject custom" not in header and "None" not in header
