@@ -531,6 +531,51 @@ def stale_blocks() -> list[str]:
     return problems
 
 
-if __name__ == "__main__":
-    for line in stale_blocks() or ["all generated blocks are current"]:
+def stale_commands() -> list[str]:
+    """The commands that bring every stale block up to date, each once, in registry order."""
+    stale = {bid for bid in (b.id for b in BLOCKS) if any(f"block {bid} " in line for line in stale_blocks())}
+    out = []
+    for b in BLOCKS:
+        if b.id in stale and b.command not in out:
+            out.append(b.command)
+    return out
+
+
+def _run(command: str) -> int:
+    """Run a registered command from the repository root, ``python`` being this interpreter."""
+    import shlex
+    import subprocess
+    argv = shlex.split(command)
+    if argv[0] == "python":
+        argv[0] = sys.executable
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    return subprocess.run(argv, cwd=REPO, env=env).returncode
+
+
+def main(argv=None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(description="List the generated blocks that are not current; "
+                                             "--run-stale runs the command of each, once.")
+    ap.add_argument("--run-stale", action="store_true", help="run the commands that regenerate the stale blocks")
+    args = ap.parse_args(argv)
+    if not args.run_stale:
+        for line in stale_blocks() or ["all generated blocks are current"]:
+            print(line)
+        return 0
+    commands = stale_commands()
+    for i, command in enumerate(commands, 1):
+        state, detail = machine_state()
+        print(f"[{i}/{len(commands)}] {command}  (machine {state}: {detail})", flush=True)
+        t0 = time.perf_counter()
+        rc = _run(command)
+        print(f"[{i}/{len(commands)}] {command}: exit {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
+        if rc != 0:
+            return rc
+    left = stale_blocks()
+    for line in left or ["all generated blocks are current"]:
         print(line)
+    return 1 if left else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
