@@ -89,6 +89,8 @@ def test_cli_fit_with_validation_and_report(recordings, tmp_path):
     assert proc.returncode == 0, proc.stderr
     assert "evaluation" in proc.stderr
     data = tomllib.loads(out.read_text())
+    sets = dict(a.split("=", 1) for a in out.read_text().splitlines()[2].split("--set ")[1:])
+    assert {k: float(v) for k, v in sets.items()} == {f"plant.{n}": data["plant"][n] for n in ("R_theta", "tau_c_theta")}
     for n in ("R_theta", "tau_c_theta"):
         assert abs(data["plant"][n] / TRUE[n] - 1) < 0.02
         est = data["fit"]["estimates"][n]

@@ -48,6 +48,7 @@ def test_tune_lowers_the_worst_case_with_every_expectation_holding(unconstrained
     assert "generation 1:" in proc.stderr                      # progress while it runs
     data = tomllib.loads(out.read_text())
     kp, ki = data["controller"]["kp_theta"], data["controller"]["ki_theta"]
+    assert out.read_text().splitlines()[2].endswith(f"--set controller.kp_theta={kp!r} --set controller.ki_theta={ki!r}")
     assert 60 <= kp <= 480 and 0 <= ki <= 240
     t = data["tune"]
     assert t["feasible"] and t["candidates"] == 17 and t["sessions"] == 34

@@ -859,7 +859,10 @@ def fitted_toml(fit: FitResult) -> str:
     """fitted.toml: the [plant] (and [subject]) tables a scenario takes, then the fit's report."""
     lo, hi = fit.ci95()
     L = ["# kafsim identify: the plant fitted to " + ", ".join(Path(r).name for r in fit.recordings),
-         "# [plant] (and [subject]) are scenario tables: copy them into a scenario (docs/identification.md).",
+         "# [plant] (and [subject]) are scenario tables: copy them into a scenario (docs/identification.md),",
+         "# or set the fitted ones on a run: kafsim run SCENARIO "
+         + " ".join([f"--set plant.{n}={float(v)!r}" for n, v in zip(fit.names, fit.x) if n not in ("mass", "height")]
+                    + [f"--set subject.{k}={v!r}" for k, v in fit.subject.items()]),
          "", "[plant]"]
     for k, v in fit.plant.items():
         L.append(f"{k} = {_toml_value(v)}")

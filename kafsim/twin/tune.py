@@ -250,7 +250,9 @@ def _tv(v) -> str:
 def gains_toml(r: TuneResult) -> str:
     """gains.toml: the tuned values as scenario tables, then the metric per case before and after."""
     L = [f"# kafsim tune {r.scenario}: {r.aggregate} {r.metric} over {len(r.per_case)} cases, seed {r.seed}",
-         "# the tables below are scenario tables: copy them into the scenario (docs/identification.md)", ""]
+         "# the tables below are scenario tables: copy them into the scenario (docs/identification.md),",
+         "# or set them on a run: kafsim run SCENARIO "
+         + " ".join(f"--set {k}={float(v)!r}" for (k, _, _), v in zip(r.vary, r.best_x)), ""]
     by_section: dict = {}
     for (key, _, _), v in zip(r.vary, r.best_x):
         sec, _, name = key.partition(".")
