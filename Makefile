@@ -28,7 +28,7 @@ SYSTEM_PACKAGES += gcc-mingw-w64-x86-64 wine64 libtbb12
 # newlib) and run in QEMU's mps2-an385 machine (tests/test_pil.py, make pil-report)
 SYSTEM_PACKAGES += gcc-arm-none-eabi libnewlib-arm-none-eabi qemu-system-arm
 
-.PHONY: run test fmus clean system-deps pil-report
+.PHONY: run test fmus clean system-deps pil-report due
 
 $(STAMP): pyproject.toml
 	$(PYTHON) -m venv $(VENV)
@@ -71,6 +71,11 @@ safety-report: $(STAMP)
 # the firmware on the Due's CPU in QEMU: size and timing table of docs/hil.md (several minutes)
 pil-report: $(STAMP) system-deps
 	$(BIN)/python benchmarks/pil_report.py
+
+# issue 27: the Due firmware compiled and linked against the Arduino SAM core (KAFSIM_SAM_CORE=PATH
+# or CORE=PATH): build/due/kafsim_due.{elf,bin,map} and the size table of docs/hil.md
+due: $(STAMP) system-deps
+	$(BIN)/python benchmarks/due_report.py $(if $(CORE),--core "$(CORE)")
 
 clean:
 	rm -rf build $(VENV)

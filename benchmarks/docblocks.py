@@ -126,6 +126,14 @@ BLOCKS: tuple[Block, ...] = (
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
           inputs=("hw_bridge/firmware/core/*.[ch]", "hw_bridge/firmware/qemu/*", "hw_bridge/firmware/m3/*.c",
                   "hw_bridge/pil.py", "benchmarks/pil_report.py")),
+    # issue 27: the Due firmware linked against the Arduino SAM core: pinned, since its sizes are
+    # deterministic for one compiler and one core (the block's text names both; due_build.py holds
+    # the checked core's version), but the core lives outside the repository, so a test can render
+    # it only where the core is (tests/test_due_build.py does, in CI)
+    Block("due-build", "docs/hil.md", "make due", "pinned",
+          inputs=("hw_bridge/firmware/due/*.c", "hw_bridge/firmware/due/*.cpp", "hw_bridge/firmware/due/*.h",
+                  "hw_bridge/firmware/due/*.ino", "hw_bridge/firmware/core/*.[ch]", "hw_bridge/firmware/m3/*.c",
+                  "hw_bridge/due_build.py", "hw_bridge/pil.py", "benchmarks/due_report.py")),
     # issue 13: docs/safety.md (make safety-report: the Monte Carlo of scenarios/safety-*.toml)
     Block("safety-tolerances", "docs/safety.md", "make safety-report", "exact", render="safety_mc:tolerance_doc"),
     Block("safety-bounds", "docs/safety.md", "make safety-report", "exact", render="safety_mc:bounds_doc"),

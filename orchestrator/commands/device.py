@@ -6,6 +6,10 @@
                                         run the emulated board on a pty until Ctrl-C, SIGTERM or
                                         SIGHUP: the firmware built for this PC (host, default) or
                                         for the Due's Cortex-M3 in QEMU (qemu: processor in the loop)
+    kafsim device build --target due [--core PATH] [--out DIR]
+                                        compile and link the Due firmware against the Arduino SAM
+                                        core (--core or $KAFSIM_SAM_CORE): ELF, .bin for bossac, map,
+                                        sizes (docs/hil.md, "Build and flash the Due")
 
 The protocol is ``docs/protocol.md``; running against a real board, ``docs/hil.md``.
 """
@@ -29,7 +33,7 @@ _EMULATOR_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 10
 
 
 def register(sub):
-    p = sub.add_parser("device", help="the controller board on a serial port: ports, hello, emulate",
+    p = sub.add_parser("device", help="the controller board on a serial port: ports, hello, emulate, build",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     dsub = p.add_subparsers(dest="device_command", metavar="SUBCOMMAND")
 
@@ -52,6 +56,14 @@ def register(sub):
     e.add_argument("--watchdog-ms", type=int, default=None,
                    help="default watchdog of the emulated board (ms; default 100; host target only)")
     e.set_defaults(func=run_emulate)
+
+    b = dsub.add_parser("build", help="compile and link the board firmware for the Arduino Due (ELF, .bin, map, "
+                                      "sizes)")
+    b.add_argument("--target", choices=("due",), default="due", help="the board (only due)")
+    b.add_argument("--core", metavar="PATH", default=None,
+                   help="folder of the Arduino SAM core (default: $KAFSIM_SAM_CORE)")
+    b.add_argument("--out", metavar="DIR", default="build/due", help="output folder (default build/due)")
+    b.set_defaults(func=run_build)
     p.set_defaults(func=lambda args: _no_subcommand(p))
 
 
@@ -99,6 +111,24 @@ def run_hello(args) -> int:
           f"{s.watchdog_trips} watchdog trips, {s.late_ticks} late ticks")
     print(f"pwm applied:  {' '.join(map(str, h.pwm_applied))}")
     return 0 if same else 1
+
+
+def run_build(args) -> int:
+    from kafsim.hw_bridge import due_build as D
+
+    core = D.find_core(args.core)          # SamCoreMissing (exit 2) says what to get
+    why = D.missing_tools()
+    if why:
+        print(f"kafsim device build: {why}", file=sys.stderr)
+        return 1
+    b = D.build_due(core, args.out)
+    print(f"Due firmware ({D.BOARD}, {b.toolchain}; SAM core {b.core}):")
+    for what, path in (("ELF", b.elf), ("bin", b.bin), ("map", b.map)):
+        print(f"  {what:4s} {path}")
+    print(D.size_table(b))
+    print(f"flash it: stty -F /dev/ttyACM0 1200; bossac --port=ttyACM0 --usb-port=false -e -w -v -b {b.bin} -R   "
+          f"(the programming port; docs/hil.md)")
+    return 0
 
 
 def run_emulate(args) -> int:

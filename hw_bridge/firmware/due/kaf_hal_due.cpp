@@ -1,8 +1,9 @@
 /* kaf_hal_due.cpp -- kaf_hal.h on the Arduino Due (SAM3X8E, Arduino core arduino:sam).
  *
- * Compiled only by the Arduino toolchain (ARDUINO_ARCH_SAM); on the host, kaf_hal_stub.c
- * stands in. Written against the Arduino SAM core and the SAM3X CMSIS headers, but it cannot
- * be built or flashed on the CI machine: check it on a board (docs/hil.md, "First run").
+ * Compiled only against the Arduino SAM core (ARDUINO_ARCH_SAM; `kafsim device build --target
+ * due`, which CI runs with -Wall -Wextra, tests/test_due_build.py); on the host, kaf_hal_stub.c
+ * stands in. It is compiled and linked in CI but has never run (no Due emulator exists): check
+ * it on a board (docs/hil.md, "First run on a new board").
  *
  * Pin map (docs/hil.md):
  *   theta encoder  hardware QDEC of TC0: A = pin 2 (PB25/TIOA0), B = pin 13 (PB27/TIOB0)
