@@ -134,6 +134,9 @@ BLOCKS: tuple[Block, ...] = (
           inputs=("hw_bridge/firmware/due/*.c", "hw_bridge/firmware/due/*.cpp", "hw_bridge/firmware/due/*.h",
                   "hw_bridge/firmware/due/*.ino", "hw_bridge/firmware/core/*.[ch]", "hw_bridge/firmware/m3/*.c",
                   "hw_bridge/due_build.py", "hw_bridge/pil.py", "benchmarks/due_report.py")),
+    # issue 27: the FMI 3.0 FMUs' variable tables (value references and types beside FMI 2.0's)
+    Block("fmi3-variables", "docs/fmus.md", "python -m kafsim.fmus.fmi3.docs", "exact",
+          render="kafsim.fmus.fmi3.docs:tables"),
     # issue 13: docs/safety.md (make safety-report: the Monte Carlo of scenarios/safety-*.toml)
     Block("safety-tolerances", "docs/safety.md", "make safety-report", "exact", render="safety_mc:tolerance_doc"),
     Block("safety-bounds", "docs/safety.md", "make safety-report", "exact", render="safety_mc:bounds_doc"),

@@ -53,6 +53,12 @@ def test_fmpy_validates_fmi3(fmi3, mid):
                (FMI3_TYPES[v.type], vrs[v.name], v.causality, v.variability), v.name
         assert (w.unit if v.type == "Real" else None) == (v.unit if v.type == "Real" else None), v.name
     assert len({v.valueReference for v in md.modelVariables}) == len(md.modelVariables)
+    for v in spec.variables:            # degrees at the user boundary
+        if v.type == "Real" and v.unit in ("rad", "rad/s"):
+            assert by_name[v.name].displayUnit == v.unit.replace("rad", "deg"), v.name
+    rad = {u.name: u for u in md.unitDefinitions}.get("rad")
+    if rad is not None:
+        assert [(d.name, d.factor) for d in rad.displayUnits] == [("deg", 180.0 / np.pi)]
     assert [u.variable.name for u in md.outputs] == [v.name for v in spec.variables if v.causality == "output"]
 
 

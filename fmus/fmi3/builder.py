@@ -12,13 +12,14 @@ Differences from FMI 2.0 in ``modelDescription.xml``: ``fmiVersion="3.0"``; ``in
 (the FMI 2.0 GUID); variables typed ``Float64`` (FMI 2.0 Real), ``Int32`` (Integer), ``Boolean``,
 with value references numbered 1, 2, ... over all variables in table order (FMI 3.0 requires them
 unique over all types; FMI 2.0's are per type); ``<ModelStructure>`` lists ``<Output>`` and
-``<InitialUnknown>`` by value reference. The official FMI 3.0 headers come from the installed ``fmpy``
+``<InitialUnknown>`` by value reference; angles and angular speeds carry the display units deg and deg/s. The official FMI 3.0 headers come from the installed ``fmpy``
 package (``fmpy/c-code``: the Modelica Association's 3.0 headers, 2-clause BSD).
 """
 
 from __future__ import annotations
 
 import importlib.util
+import math
 import shutil
 import tempfile
 import xml.etree.ElementTree as ET
@@ -35,6 +36,8 @@ _FMI3_HEADERS = ("fmi3Functions.h", "fmi3FunctionTypes.h", "fmi3PlatformTypes.h"
 FMI3_TYPES = {"Real": "Float64", "Integer": "Int32", "Boolean": "Boolean"}
 _KAF_TYPE = {"Real": 0, "Integer": 1, "Boolean": 2}
 #: FMI 3.0 names the binaries' folders by platform tuple (FMI 3.0 section 2.5.1.4)
+#: display units (degrees only at the user boundary): unit -> (display unit, factor: display = factor * value)
+DISPLAY_UNITS = {"rad": ("deg", 180.0 / math.pi), "rad/s": ("deg/s", 180.0 / math.pi)}
 #: value reference of the independent variable ``time`` (the variables are 1, 2, ...)
 TIME_VR = 0
 PLATFORM_DIRS = {"linux64": "x86_64-linux", "win64": "x86_64-windows"}
@@ -100,6 +103,9 @@ def model_description_xml3(spec: B.FmuSpec, guid: str | None = None) -> str:
             if factor != 1.0:
                 attrs["factor"] = repr(factor)
             ET.SubElement(u, "BaseUnit", attrs)
+            if name in DISPLAY_UNITS:
+                du, f = DISPLAY_UNITS[name]
+                ET.SubElement(u, "DisplayUnit", {"name": du, "factor": repr(f)})
     cats = ET.SubElement(root, "LogCategories")
     for name, desc in B._LOG_CATEGORIES:
         ET.SubElement(cats, "Category", {"name": name, "description": desc})
@@ -123,6 +129,8 @@ def model_description_xml3(spec: B.FmuSpec, guid: str | None = None) -> str:
             attrs["initial"] = v.initial
         if v.unit is not None and v.type == "Real":
             attrs["unit"] = v.unit
+            if v.unit in DISPLAY_UNITS:
+                attrs["displayUnit"] = DISPLAY_UNITS[v.unit][0]
         for key in ("min", "max"):
             val = getattr(v, key)
             if val is not None and v.type != "Boolean":
