@@ -53,7 +53,7 @@ def main(argv=None) -> int:
     ap.add_argument("--no-write", action="store_true", help="print the block, do not write docs/hil.md")
     args = ap.parse_args(argv)
     from kafsim.hw_bridge import due_build as D
-    from kafsim.orchestrator.errors import KafsimError
+    from kafsim.errors import KafsimError
     try:
         build = D.build_due(args.core, args.out)
     except KafsimError as exc:

@@ -45,9 +45,10 @@ from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 
-from kafsim.orchestrator.errors import InputError, KafsimError
+from kafsim.errors import InputError, KafsimError
 
 from . import pil
+from .firmware import BOARD_INCLUDE_DIRS, CONTROLLER_CORE_DIR, PROTO_DIR
 
 __all__ = ["SAM_CORE_ENV", "VENDORED_CORE", "BOARD", "DUE_LINK_FLAGS", "DueBuildError", "SamCoreMissing",
            "find_core", "missing_tools", "DueBuild", "DueSizes", "build_due", "due_sizes", "size_table",
@@ -73,7 +74,9 @@ FIRMWARE_DIR = pil.FIRMWARE_DIR
 DUE_DIR = FIRMWARE_DIR / "due"
 SKETCH_SOURCES = (DUE_DIR / "kafsim_due.ino", DUE_DIR / "kaf_sketch.c", DUE_DIR / "kaf_hal_due.cpp")
 #: kafsim's C core and the M3 division: compiled with the PIL's flags (see the module docstring)
-CORE_OBJECTS = (pil.CORE_DIR / "kaf_ctrl.c", pil.CORE_DIR / "kaf_proto.c", pil.M3_DIR / "kaf_ddiv.c")
+CORE_OBJECTS = (CONTROLLER_CORE_DIR / "kaf_ctrl.c", PROTO_DIR / "kaf_proto.c", pil.M3_DIR / "kaf_ddiv.c")
+#: -I flags of the portable C (the same folders as the PIL build's)
+_BOARD_INCLUDES = tuple(f"-I{d}" for d in BOARD_INCLUDE_DIRS)
 
 #: the Due's SAM3X8E: 512 KiB flash, 96 KiB SRAM
 DUE_FLASH = pil.DUE_FLASH
@@ -197,7 +200,7 @@ def platform_c_command(core: Path, src: Path, obj: Path) -> list[str]:
     arduino-cli compiles it in a sketch folder), warnings ``all``."""
     props = board_properties(core, obj.parent)
     props["compiler.warning_flags"] = props["compiler.warning_flags.all"]
-    return _recipe(props, "recipe.c.o.pattern", includes=_quote(["-I" + str(pil.CORE_DIR)]),
+    return _recipe(props, "recipe.c.o.pattern", includes=_quote(_BOARD_INCLUDES),
                    source_file=str(src), object_file=str(obj))
 
 
@@ -300,7 +303,7 @@ def build_due(core: str | os.PathLike | None = None, out_dir: str | os.PathLike 
     core_src = Path(props["build.core.path"])
     variant = Path(props["build.variant.path"])
     includes_arduino = _quote(["-I" + str(core_src), "-I" + str(variant)])
-    includes_sketch = includes_arduino + " " + _quote(["-I" + str(DUE_DIR), "-I" + str(pil.CORE_DIR)])
+    includes_sketch = includes_arduino + " " + _quote(["-I" + str(DUE_DIR), *_BOARD_INCLUDES])
     # -fstack-usage: the .su files for the stack bound; it does not change the code
     su = "-fstack-usage"
 
@@ -339,7 +342,7 @@ def build_due(core: str | os.PathLike | None = None, out_dir: str | os.PathLike 
         objects[src.name] = obj
         link_objs.append(obj)
         jobs_.append((f"compiling {src.name} (the PIL's flags)",
-                      [pil.ARM_CC, *pil.CFLAGS, pil.OPT, f"-I{pil.CORE_DIR}", "-c", str(src), "-o", str(obj)], core))
+                      [pil.ARM_CC, *pil.CFLAGS, pil.OPT, *_BOARD_INCLUDES, "-c", str(src), "-o", str(obj)], core))
     # .su files land beside the objects (GCC names them after the object)
     with ThreadPoolExecutor(max_workers=jobs or min(4, os.cpu_count() or 1)) as ex:
         for f in [ex.submit(_run, cmd, what, obj_dir, own) for what, cmd, own in jobs_]:

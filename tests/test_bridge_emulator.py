@@ -18,12 +18,12 @@ import pytest
 
 from kafsim.hw_bridge import protocol as P
 from kafsim.hw_bridge.emulator import build_emulator, start_emulator
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware.core_binding import STATUS, ControllerCore, status_names
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller.core_binding import STATUS, ControllerCore, status_names
 from kafsim.hw_bridge.serial_slave import INPUTS, OUTPUTS, BoardError, SerialControllerSlave, query_hello
 from kafsim.hw_bridge.testing import CorruptingRelay, DcMotorPlant
 from kafsim.hw_bridge.transport import LinkLost, SerialTransport
-from kafsim.orchestrator.errors import InputError
+from kafsim.errors import InputError
 from kafsim.orchestrator.slave import Slave, SlaveError
 
 from .cli_helpers import assert_clean_input_error, kafsim
@@ -167,6 +167,44 @@ def test_a_stale_actuate_is_refused_every_time(emu):
     in-process core; it never needs to resend."""
     n = 300
     with StaleActuateRelay(emu.port) as relay:
+        s = make_slave(relay.port, SHORT, timeout_s=10.0, retries=0)
+        try:
+            lockstep(s, SHORT, n)
+        finally:
+            s.terminate()
+    assert relay.injected >= n - 1
+    assert s.stale_frames == relay.injected and s.retried_frames == 0 and s.ticks == n
+
+
+class StaleTickRelay(StaleActuateRelay):
+    """Like StaleActuateRelay, but the earlier ACTUATE it sends first carries the sequence number of
+    the current reply: only its tick tells it is stale."""
+
+    def _mangle(self, data, direction):
+        if direction == "to_board":
+            return data
+        out = bytearray()
+        for payload in self._decoder.feed(data):
+            if payload[0] == P.Actuate.CODE:
+                if self._previous is not None:
+                    stale = bytearray(self._previous)
+                    stale[1] = payload[1]                  # the current sequence number
+                    out += P.encode_frame(bytes(stale))
+                    self.injected += 1
+                self._previous = payload
+            out += P.encode_frame(payload)
+        return bytes(out)
+
+
+# issue 21, row "PC side of the link (kaf_link.c)": a reply with the current sequence number but
+# a stale tick must be refused (and counted); accepting it made the outputs differ from the core
+# from tick 1 on.
+def test_a_reply_with_the_current_sequence_number_but_a_stale_tick_is_refused(emu):
+    """Every tick, the previous tick's ACTUATE, relabelled with the current sequence number, reaches
+    the PC first: the slave refuses each one by its tick (counted as stale), steps with the real
+    reply, bit-identical to the in-process core, and never resends."""
+    n = 300
+    with StaleTickRelay(emu.port) as relay:
         s = make_slave(relay.port, SHORT, timeout_s=10.0, retries=0)
         try:
             lockstep(s, SHORT, n)
@@ -412,7 +450,7 @@ def test_cli_device_hello_and_ports(emu):
 
 
 def test_cli_device_emulate_serves_until_ctrl_c():
-    proc = subprocess.Popen([sys.executable, "-m", "kafsim.orchestrator.cli", "device", "emulate"],
+    proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "device", "emulate"],
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
                             cwd=os.path.dirname(os.path.dirname(__file__)))
     try:
@@ -440,7 +478,7 @@ def test_cli_device_emulate_in_the_background_stops_on_sigterm_and_sighup(tmp_pa
     """A non-interactive shell starts background jobs with SIGINT ignored: SIGTERM and SIGHUP must
     stop the emulator as cleanly as Ctrl-C does (the board process goes with it)."""
     out, err = tmp_path / "out", tmp_path / "err"
-    cmd = f"{sys.executable} -m kafsim.orchestrator.cli device emulate > {out} 2> {err} & echo $!"
+    cmd = f"{sys.executable} -m kafsim.cli device emulate > {out} 2> {err} & echo $!"
     pid = int(subprocess.run(["bash", "-c", cmd], capture_output=True, text=True, cwd=REPO_DIR,
                              check=True).stdout.strip())
     board = []

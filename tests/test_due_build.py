@@ -150,7 +150,7 @@ def test_doc_block_is_this_build(build):
 
 
 def _cli(*args, env=None, cwd=None):
-    return subprocess.run([sys.executable, "-m", "kafsim.orchestrator.cli", "device", "build", *args],
+    return subprocess.run([sys.executable, "-m", "kafsim.cli", "device", "build", *args],
                           capture_output=True, text=True, env=env, cwd=cwd, timeout=600)
 
 

@@ -1,6 +1,6 @@
 """Issue 13: safety checks that hold under the datasheet tolerances (docs/safety.md).
 
-The tolerance model is one module (hw_bridge/firmware/tolerance_model.py); the controller's bounds
+The tolerance model is one module (fmus/controller/tolerance_model.py); the controller's bounds
 and the scenario files' Monte Carlo blocks are generated from it. The full Monte Carlo runs are
 `make safety-report` (`kafsim sweep` on both files); here a reduced draw of both files runs through
 the same code: issue 12's sweep expansion and runner.
@@ -15,12 +15,12 @@ import numpy as np
 import pytest
 
 from kafsim.fmus.rig import build_all
-from kafsim.hw_bridge.firmware import controller_params as cp
-from kafsim.hw_bridge.firmware import tolerance_model as tm
-from kafsim.orchestrator.errors import InputError
-from kafsim.orchestrator.runner import CaseTask, Runner, fmu_set
+from kafsim.fmus.controller import params as cp
+from kafsim.fmus.controller import tolerance_model as tm
+from kafsim.errors import InputError
+from kafsim.sessions.runner import CaseTask, Runner, fmu_set
 from kafsim.orchestrator.scenario import load_scenario, parse_scenario, scenario_from_data
-from kafsim.orchestrator.session import run_session
+from kafsim.sessions import run_session
 from kafsim.orchestrator.sweep import expand, set_key
 from tests.cli_helpers import REPO
 
@@ -43,7 +43,7 @@ def _run(sc):
 
 # ------------------------------------------------------------------ the tolerance model, one place
 def test_scenario_monte_carlo_blocks_are_generated_from_the_tolerance_model():
-    assert tm.stale_scenarios() == [], "run: python -m kafsim.hw_bridge.firmware.tolerance_model"
+    assert tm.stale_scenarios() == [], "run: python -m kafsim.fmus.controller.tolerance_model"
 
 
 def test_controller_defaults_are_the_tolerance_models_bounds():
@@ -56,6 +56,34 @@ def test_every_tolerance_has_a_source_and_a_range():
         assert t.lo <= t.nominal <= t.hi and t.lo < t.hi, t.key
         assert len(t.source) > 20, t.key
         assert not t.assumption or "assumption" in t.source, t.key
+
+
+# issue 21, row "tolerance model": the winding's warm-up (motor.warm_up, up to +40 K) belongs in the
+# resistance range; leaving it out shrank model_r_max from 1.3145 to 1.1429 (and the Monte Carlo's
+# R_theta range from 0.930 to 0.809), so a motor hot from earlier sessions lay outside the box.
+def test_the_resistance_range_holds_every_documented_winding_temperature():
+    """Every corner of the documented spreads of R (part-to-part x ambient x warm-up, copper's
+    +0.39 %/K, docs/safety.md) lies inside [model_r_min, model_r_max], the firmware's defaults, and
+    the extreme corners are the range's ends (rounded outwards to 6 digits)."""
+    d = cp.DEFAULTS
+    factors = {}
+    for mfg in (tm.R_MFG.lo, tm.R_MFG.hi):
+        for amb in (tm.T_AMBIENT.lo, tm.T_AMBIENT.nominal, tm.T_AMBIENT.hi):
+            for warm in (tm.T_WARM.lo, tm.T_WARM.hi / 2, tm.T_WARM.hi):
+                factors[(mfg, amb, warm)] = mfg * (1 + tm.COPPER_TEMPCO * (amb - 25.0 + warm))
+    for (mfg, amb, warm), f in factors.items():
+        # (1e-9: the outward rounding's own slack, tolerance_model._round6)
+        assert d["model_r_min"] * (1 - 1e-9) <= f <= d["model_r_max"] * (1 + 1e-9), \
+            f"R factor {f:.5g} (part x{mfg}, {amb} C, +{warm} K) outside " \
+            f"[{d['model_r_min']}, {d['model_r_max']}]"
+    assert max(factors.values()) == pytest.approx(d["model_r_max"], rel=1e-5)
+    assert min(factors.values()) == pytest.approx(d["model_r_min"], rel=1e-5)
+    # the Monte Carlo's hottest start, warmed for its whole session, ends at the top of the range
+    from kafsim.fmus.plant.model import plant_parameters
+    r_theta = plant_parameters(2).motor[0].R
+    hi = _mc_corner("hi")
+    end = hi["plant.R_theta"] * (1 + hi["plant.R_warmup_theta"] * tm.MC_SESSION_S)
+    assert end == pytest.approx(d["model_r_max"] * r_theta, rel=1e-5)
 
 
 def _mc_corner(which: str) -> dict:
@@ -133,7 +161,7 @@ def test_what_tripped_the_old_check_now_runs_clean(fmus, what, body):
 # ------------------------------------------------------------------ reduced Monte Carlo (CI)
 def _run_cases(cases) -> list[dict]:
     """The rows `kafsim sweep` writes for ``cases`` (issue 12's runner, 2 workers)."""
-    from kafsim.orchestrator.commands.sweep import case_row
+    from kafsim.cli.commands.sweep import case_row
     fmus = fmu_set()
     with Runner(fmus, jobs=2) as runner:
         out = runner.run([CaseTask(c, fmus) for c in cases])
