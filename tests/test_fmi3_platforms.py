@@ -116,6 +116,41 @@ def test_c_host_fmi3_win64_under_wine_prints_what_fmi2_prints(fmus, unzipped, fm
     assert outs[1] == outs[0] and outs[1].count("t=") == STEPS // 100
 
 
+def _listed_sources(root: Path, mid: str) -> list[Path]:
+    from fmpy.model_description import read_build_description
+    (bc,) = read_build_description(str(root / mid))
+    assert bc.modelIdentifier == mid
+    return [root / mid / "sources" / f for sfs in bc.sourceFileSets for f in sfs.sourceFiles]
+
+
+def test_fmi3_sources_build_as_documented(fmus3, unzipped3, tmp_path):
+    """sources/buildDescription.xml's files with the documented cc command: binaries that run the
+    loop as the prebuilt ones; with FMI3_FUNCTION_PREFIX the three link into one program."""
+    d3 = _host3_dir(fmus3, tmp_path)
+    _run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-I.", "-o", "rig3", "rig_session3.c", "-ldl"], cwd=d3)
+    env = {"PATH": "/usr/bin:/bin"}
+    prebuilt = _run([str(d3 / "rig3"), *map(str, _binaries(unzipped3, "linux64", 3)), str(STEPS)], env=env)
+    sos, objs = [], []
+    for c in ORDER:
+        mid = COMPONENTS[c]
+        srcs = _listed_sources(unzipped3, mid)
+        so = tmp_path / f"{mid}.so"
+        _run(["cc", "-std=c99", "-O2", "-shared", "-fPIC", "-fvisibility=hidden", "-o", str(so), *map(str, srcs),
+              "-lm"], cwd=unzipped3 / mid / "sources")
+        sos.append(str(so))
+        out = tmp_path / f"obj-{mid}"
+        out.mkdir()
+        for src in srcs:
+            o = out / (src.stem + ".o")
+            _run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", f"-DFMI3_FUNCTION_PREFIX={mid}_",
+                  f"-I{src.parent}", "-c", str(src), "-o", str(o)])
+            objs.append(str(o))
+    assert _run([str(d3 / "rig3"), *sos, str(STEPS)], env=env) == prebuilt
+    _run(["gcc", "-std=c99", "-O2", "-Wall", "-Werror", "-DKAF_STATIC", "-I.", "-o", "rig3_static",
+          "rig_session3.c", *objs, "-lm"], cwd=d3)
+    assert _run([str(d3 / "rig3_static"), "-", "-", "-", str(STEPS)], env=env) == prebuilt
+
+
 @pytest.mark.parametrize("platform", ["linux64", "win64"])
 def test_fmi3_binaries_export_only_fmi3_functions(unzipped3, platform):
     if platform not in available_platforms():

@@ -2,8 +2,10 @@
  * kaf_fmi3_slave.c -- kafsim's FMI 3.0 Co-Simulation interface, as a translation layer over the
  * generic FMI 2.0 slave (fmus/fmi2/kaf_fmi2_slave.c).
  *
- * The FMI 2.0 slave is compiled into the same binary with FMI2_FUNCTION_PREFIX = kaf2_
- * (kaf_fmi3_fmi2.c), so every fmi3 call here forwards to the one implementation of the state
+ * The FMI 2.0 slave is compiled into the same binary with FMI2_FUNCTION_PREFIX =
+ * <ModelIdentifier>_kaf2_ (kaf_fmi3_fmi2.c; the official header then maps the fmi2* names called
+ * here onto the prefixed ones, and source FMUs of several models still link into one program), so
+ * every fmi3 call here forwards to the one implementation of the state
  * machine, the range checks, the fixed-tick step contract and the FMU state of kafsim's FMUs:
  * an FMI 3.0 FMU and the FMI 2.0 FMU of a model run the same code for every step.
  *
@@ -20,7 +22,7 @@
 #include <stdlib.h>
 #include <string.h>
 
-#define FMI2_FUNCTION_PREFIX kaf2_
+#include "kaf_fmi3_prefix.h" /* generated: FMI2_FUNCTION_PREFIX <ModelIdentifier>_kaf2_ */
 #include "fmi2Functions.h"
 #include "fmi3Functions.h"
 
@@ -109,7 +111,7 @@ fmi3Status fmi3SetDebugLogging(fmi3Instance instance, fmi3Boolean loggingOn, siz
                                const fmi3String categories[]) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
     if (!k) return fmi3Error;
-    return kaf3_status(kaf2_fmi2SetDebugLogging(k->c2, loggingOn ? fmi2True : fmi2False, nCategories,
+    return kaf3_status(fmi2SetDebugLogging(k->c2, loggingOn ? fmi2True : fmi2False, nCategories,
                                                 (const fmi2String *)categories));
 }
 
@@ -153,7 +155,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
     k->cb.freeMemory = NULL;
     k->cb.stepFinished = NULL;
     k->cb.componentEnvironment = k;
-    k->c2 = kaf2_fmi2Instantiate(instanceName, fmi2CoSimulation, KAF_GUID, NULL, &k->cb,
+    k->c2 = fmi2Instantiate(instanceName, fmi2CoSimulation, KAF_GUID, NULL, &k->cb,
                                  visible ? fmi2True : fmi2False, loggingOn ? fmi2True : fmi2False);
     if (!k->c2) {
         free(k);
@@ -165,7 +167,7 @@ fmi3Instance fmi3InstantiateCoSimulation(fmi3String instanceName, fmi3String ins
 void fmi3FreeInstance(fmi3Instance instance) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
     if (!k) return;
-    kaf2_fmi2FreeInstance(k->c2);
+    fmi2FreeInstance(k->c2);
     free(k);
 }
 
@@ -174,33 +176,33 @@ fmi3Status fmi3EnterInitializationMode(fmi3Instance instance, fmi3Boolean tolera
     Kaf3Instance *k = (Kaf3Instance *)instance;
     fmi2Status s;
     if (!k) return fmi3Error;
-    s = kaf2_fmi2SetupExperiment(k->c2, toleranceDefined ? fmi2True : fmi2False, tolerance, startTime,
+    s = fmi2SetupExperiment(k->c2, toleranceDefined ? fmi2True : fmi2False, tolerance, startTime,
                                  stopTimeDefined ? fmi2True : fmi2False, stopTime);
     if (s <= fmi2Warning) k->time = startTime;
     if (s > fmi2Warning) return kaf3_status(s);
-    return kaf3_status(kaf2_fmi2EnterInitializationMode(k->c2));
+    return kaf3_status(fmi2EnterInitializationMode(k->c2));
 }
 
 fmi3Status fmi3ExitInitializationMode(fmi3Instance instance) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2ExitInitializationMode(k->c2)) : fmi3Error;
+    return k ? kaf3_status(fmi2ExitInitializationMode(k->c2)) : fmi3Error;
 }
 
 fmi3Status fmi3Terminate(fmi3Instance instance) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2Terminate(k->c2)) : fmi3Error;
+    return k ? kaf3_status(fmi2Terminate(k->c2)) : fmi3Error;
 }
 
 fmi3Status fmi3Reset(fmi3Instance instance) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
     if (!k) return fmi3Error;
     k->time = 0.0;
-    return kaf3_status(kaf2_fmi2Reset(k->c2));
+    return kaf3_status(fmi2Reset(k->c2));
 }
 
 /* Get/Set in chunks of KAF3_CHUNK (no allocation). */
-#define KAF3_GETSET(NAME, T3, T2, KT, CALL, CONV_IN, CONV_OUT, CONST)                                   \
-    fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, CONST T3 values[], \
+#define KAF3_GETSET(STORAGE, NAME, T3, T2, KT, CALL, CONV_IN, CONV_OUT, CONST)                          \
+    STORAGE fmi3Status NAME(fmi3Instance instance, const fmi3ValueReference vr[], size_t nvr, CONST T3 values[], \
                     size_t nValues) {                                                                \
         Kaf3Instance *k = (Kaf3Instance *)instance;                                                  \
         fmi2ValueReference v2[KAF3_CHUNK];                                                           \
@@ -229,7 +231,7 @@ fmi3Status fmi3Reset(fmi3Instance instance) {
         return kaf3_status(worst);                                                                   \
     }
 
-KAF3_GETSET(kaf3_get_float64, fmi3Float64, fmi2Real, KAF_REAL, kaf2_fmi2GetReal(k->c2, v2, n, buf), (void)0,
+KAF3_GETSET(static, kaf3_get_float64, fmi3Float64, fmi2Real, KAF_REAL, fmi2GetReal(k->c2, v2, n, buf), (void)0,
             for (j = 0; j < n; j++) values[i + j] = buf[j], )
 
 /* time (value reference 0) here, the model's Float64 variables from the FMI 2.0 slave */
@@ -253,51 +255,51 @@ fmi3Status fmi3GetFloat64(fmi3Instance instance, const fmi3ValueReference vr[], 
     }
     return worst;
 }
-KAF3_GETSET(fmi3GetInt32, fmi3Int32, fmi2Integer, KAF_INTEGER, kaf2_fmi2GetInteger(k->c2, v2, n, buf), (void)0,
+KAF3_GETSET(, fmi3GetInt32, fmi3Int32, fmi2Integer, KAF_INTEGER, fmi2GetInteger(k->c2, v2, n, buf), (void)0,
             for (j = 0; j < n; j++) values[i + j] = (fmi3Int32)buf[j], )
-KAF3_GETSET(fmi3GetBoolean, fmi3Boolean, fmi2Boolean, KAF_BOOLEAN, kaf2_fmi2GetBoolean(k->c2, v2, n, buf),
+KAF3_GETSET(, fmi3GetBoolean, fmi3Boolean, fmi2Boolean, KAF_BOOLEAN, fmi2GetBoolean(k->c2, v2, n, buf),
             (void)0, for (j = 0; j < n; j++) values[i + j] = buf[j] ? fmi3True : fmi3False, )
-KAF3_GETSET(fmi3SetFloat64, fmi3Float64, fmi2Real, KAF_REAL, kaf2_fmi2SetReal(k->c2, v2, n, buf),
+KAF3_GETSET(, fmi3SetFloat64, fmi3Float64, fmi2Real, KAF_REAL, fmi2SetReal(k->c2, v2, n, buf),
             for (j = 0; j < n; j++) buf[j] = values[i + j], (void)0, const)
-KAF3_GETSET(fmi3SetInt32, fmi3Int32, fmi2Integer, KAF_INTEGER, kaf2_fmi2SetInteger(k->c2, v2, n, buf),
+KAF3_GETSET(, fmi3SetInt32, fmi3Int32, fmi2Integer, KAF_INTEGER, fmi2SetInteger(k->c2, v2, n, buf),
             for (j = 0; j < n; j++) buf[j] = (fmi2Integer)values[i + j], (void)0, const)
-KAF3_GETSET(fmi3SetBoolean, fmi3Boolean, fmi2Boolean, KAF_BOOLEAN, kaf2_fmi2SetBoolean(k->c2, v2, n, buf),
+KAF3_GETSET(, fmi3SetBoolean, fmi3Boolean, fmi2Boolean, KAF_BOOLEAN, fmi2SetBoolean(k->c2, v2, n, buf),
             for (j = 0; j < n; j++) buf[j] = values[i + j] ? fmi2True : fmi2False, (void)0, const)
 
 fmi3Status fmi3GetFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2GetFMUstate(k->c2, (fmi2FMUstate *)FMUState)) : fmi3Error;
+    return k ? kaf3_status(fmi2GetFMUstate(k->c2, (fmi2FMUstate *)FMUState)) : fmi3Error;
 }
 
 /* time after a state was restored: the slave's last successful time (a stepping state), else unchanged */
 static void kaf3_sync_time(Kaf3Instance *k) {
     fmi2Real t;
-    if (kaf2_fmi2GetRealStatus(k->c2, fmi2LastSuccessfulTime, &t) == fmi2OK) k->time = t;
+    if (fmi2GetRealStatus(k->c2, fmi2LastSuccessfulTime, &t) == fmi2OK) k->time = t;
 }
 
 fmi3Status fmi3SetFMUState(fmi3Instance instance, fmi3FMUState FMUState) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
     fmi2Status s;
     if (!k) return fmi3Error;
-    s = kaf2_fmi2SetFMUstate(k->c2, (fmi2FMUstate)FMUState);
+    s = fmi2SetFMUstate(k->c2, (fmi2FMUstate)FMUState);
     if (s <= fmi2Warning) kaf3_sync_time(k);
     return kaf3_status(s);
 }
 
 fmi3Status fmi3FreeFMUState(fmi3Instance instance, fmi3FMUState *FMUState) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2FreeFMUstate(k->c2, (fmi2FMUstate *)FMUState)) : fmi3Error;
+    return k ? kaf3_status(fmi2FreeFMUstate(k->c2, (fmi2FMUstate *)FMUState)) : fmi3Error;
 }
 
 fmi3Status fmi3SerializedFMUStateSize(fmi3Instance instance, fmi3FMUState FMUState, size_t *size) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2SerializedFMUstateSize(k->c2, (fmi2FMUstate)FMUState, size)) : fmi3Error;
+    return k ? kaf3_status(fmi2SerializedFMUstateSize(k->c2, (fmi2FMUstate)FMUState, size)) : fmi3Error;
 }
 
 fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, fmi3Byte serializedState[],
                                  size_t size) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2SerializeFMUstate(k->c2, (fmi2FMUstate)FMUState, (fmi2Byte *)serializedState,
+    return k ? kaf3_status(fmi2SerializeFMUstate(k->c2, (fmi2FMUstate)FMUState, (fmi2Byte *)serializedState,
                                                       size))
              : fmi3Error;
 }
@@ -305,7 +307,7 @@ fmi3Status fmi3SerializeFMUState(fmi3Instance instance, fmi3FMUState FMUState, f
 fmi3Status fmi3DeserializeFMUState(fmi3Instance instance, const fmi3Byte serializedState[], size_t size,
                                    fmi3FMUState *FMUState) {
     Kaf3Instance *k = (Kaf3Instance *)instance;
-    return k ? kaf3_status(kaf2_fmi2DeSerializeFMUstate(k->c2, (const fmi2Byte *)serializedState, size,
+    return k ? kaf3_status(fmi2DeSerializeFMUstate(k->c2, (const fmi2Byte *)serializedState, size,
                                                         (fmi2FMUstate *)FMUState))
              : fmi3Error;
 }
@@ -317,7 +319,7 @@ fmi3Status fmi3DoStep(fmi3Instance instance, fmi3Float64 currentCommunicationPoi
     Kaf3Instance *k = (Kaf3Instance *)instance;
     fmi2Status s;
     if (!k) return fmi3Error;
-    s = kaf2_fmi2DoStep(k->c2, currentCommunicationPoint, communicationStepSize,
+    s = fmi2DoStep(k->c2, currentCommunicationPoint, communicationStepSize,
                         noSetFMUStatePriorToCurrentPoint ? fmi2True : fmi2False);
     if (eventHandlingNeeded) *eventHandlingNeeded = fmi3False;
     if (terminateSimulation) *terminateSimulation = s >= fmi2Error ? fmi3True : fmi3False;
