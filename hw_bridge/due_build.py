@@ -220,6 +220,7 @@ class DueSizes:
     bss: int           #: .bss
     stack_worst: int   #: worst-case stack of the firmware's call tree (GCC -fstack-usage, see stack_bound)
     stack_path: tuple  #: the deepest call chain
+    stack_main: int      #: the main line's part of stack_worst (from the reset handler, no interrupt)
 
     @property
     def flash(self) -> int:
@@ -372,9 +373,9 @@ def due_sizes(elf: Path, obj_dir: Path) -> DueSizes:
         parts = line.split()
         if len(parts) == 3 and parts[0].startswith(".") and parts[1].isdigit():
             sec[parts[0]] = int(parts[1])
-    worst, path = stack_bound(elf, obj_dir)
+    worst, path, main_line = stack_bound(elf, obj_dir)
     return DueSizes(sec.get(".text", 0), sec.get(".ARM.exidx", 0), sec.get(".relocate", 0), sec.get(".bss", 0),
-                    worst, tuple(path))
+                    worst, tuple(path), main_line)
 
 
 def _base_name(sig: str) -> str:
@@ -384,7 +385,7 @@ def _base_name(sig: str) -> str:
     return head.split()[-1] if head else sig
 
 
-def stack_bound(elf: Path, obj_dir: Path) -> tuple[int, list[str]]:
+def stack_bound(elf: Path, obj_dir: Path) -> tuple[int, list[str], int]:
     """The deepest stack of the firmware's call tree: the largest sum of GCC's ``-fstack-usage``
     frames along a call chain from the reset handler, plus the deepest chain from an interrupt
     handler on top of it.
@@ -400,7 +401,7 @@ def stack_bound(elf: Path, obj_dir: Path) -> tuple[int, list[str]]:
     chain and the 32 bytes the Cortex-M3 stacks on exception entry (r0-r3, r12, lr, pc, xPSR). A
     second interrupt of higher priority nesting on the first is not included (the core leaves every
     peripheral interrupt but the USB's at its default priority, so they do not preempt each other).
-    Returns (bytes, the chain: main line, then "(interrupt)", then the handler's).
+    Returns (bytes, the chain: main line, then "(interrupt)", then the handler's; the main line's bytes).
     """
     frames: dict[str, int] = {}
     for su in obj_dir.rglob("*.su"):
@@ -468,7 +469,7 @@ def stack_bound(elf: Path, obj_dir: Path) -> tuple[int, list[str]]:
     main = deepest("Reset_Handler")
     handlers = [deepest(h) for h in sorted(calls) if h.endswith("_Handler") and h != "Reset_Handler"]
     irq = max(handlers, default=(0, []))
-    return main[0] + EXCEPTION_FRAME + irq[0], main[1] + ["(interrupt)"] + irq[1]
+    return main[0] + EXCEPTION_FRAME + irq[0], main[1] + ["(interrupt)"] + irq[1], main[0]
 
 
 #: bytes charged for a library function without a .su file (libsam, newlib, libgcc): their leaf
@@ -578,8 +579,9 @@ def size_table(b: DueBuild) -> str:
         f"| flash: initial values of .data | {s.data:,} | |",
         f"| **flash, total** (the .bin bossac writes) | **{s.flash:,}** | {s.flash / DUE_FLASH:.1%} of 512 KiB |",
         f"| SRAM, static: .data + .bss | {s.ram_static:,} | {s.ram_static / DUE_SRAM:.1%} of 96 KiB |",
-        f"| stack, static worst case (call tree, -fstack-usage) | {s.stack_worst:,} | "
+        f"| stack, static worst case (call tree, -fstack-usage; an interrupt on top) | {s.stack_worst:,} | "
         f"{s.stack_worst / DUE_SRAM:.1%} of 96 KiB |",
+        f"| stack, the main line's part of it (no interrupt) | {s.stack_main:,} | |",
         f"| SRAM left for stack and heap | {s.ram_free:,} | {s.ram_free / DUE_SRAM:.1%} |",
     ]
     return "\n".join(rows)

@@ -69,6 +69,23 @@ def test_fits_the_due(build):
     assert reset == syms["Reset_Handler"][0] | 1
 
 
+@needs_tools
+def test_stack_bound_covers_the_stack_measured_in_qemu():
+    """The static stack bound's method, applied to the processor-in-the-loop replay firmware (the same
+    core objects), lies above the stack that firmware's paint measures over a session's start and
+    600 ticks on the emulated Cortex-M3 -- and not far above (the bound follows the real deepest path:
+    CONFIG/START -> kaf_ctrl_init -> derive)."""
+    import numpy as np
+    if pil.missing_tools():
+        pytest.skip(pil.missing_tools())
+    inputs = np.tile(np.array([[0, 0, 0, 0, 2048, 2048, 2048]]), (600, 1))
+    r = pil.replay(pil.session_frames({"check_encoder_stuck": 0, "check_tracking": 0}, inputs))
+    _, path, main_line = D.stack_bound(r.build.elf, r.build.dir)
+    assert r.stack_bytes > 500
+    assert r.stack_bytes <= main_line <= 1.5 * r.stack_bytes, (r.stack_bytes, main_line, path)
+    assert "derive" in path
+
+
 @needs_core
 @needs_tools
 def test_core_objects_are_the_qemu_builds(build):
