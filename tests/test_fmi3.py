@@ -233,3 +233,22 @@ def test_fmi3_archives_are_reproducible(fmi3, tmp_path):
             assert {"sources/kaf_fmi3_slave.c", "sources/fmi3Functions.h", "sources/kaf_fmi2_slave.c"} <= set(names)
             root = ET.fromstring(z.read("modelDescription.xml"))
             assert root.get("fmiVersion") == "3.0"
+
+
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
+def test_fmusim_runs_fmi3_as_fmi2(fmi2, fmi3, mid, tmp_path):
+    """The Reference-FMUs' fmusim (a C host) with its defaults: the FMI 3.0 FMU's CSV is byte for byte
+    the FMI 2.0 FMU's. fmusim is not packaged; point KAFSIM_FMUSIM at a build of it (docs/fmus.md)."""
+    import os
+    import subprocess
+    exe = os.environ.get("KAFSIM_FMUSIM")
+    if not exe:
+        pytest.skip("KAFSIM_FMUSIM is not set: the path of a Reference-FMUs fmusim binary (docs/fmus.md, FMI 3.0)")
+    out = []
+    for paths, v in ((fmi2, 2), (fmi3, 3)):
+        csv = tmp_path / f"{mid}-{v}.csv"
+        r = subprocess.run([exe, "--interface-type", "cs", "--stop-time", "2", "--output-file", str(csv),
+                            str(paths[mid])], capture_output=True, text=True, timeout=600)
+        assert r.returncode == 0, r.stdout + r.stderr
+        out.append(csv.read_bytes())
+    assert out[0] == out[1] and out[0].count(b"\n") == 2002
