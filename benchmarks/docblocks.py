@@ -110,12 +110,21 @@ BLOCKS: tuple[Block, ...] = (
           "measured", ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",
           render="summary_keys:render"),
+    # issue 22: every key of a scenario file, from the schema the parser checks against
+    Block("scenario-keys", "docs/scenarios.md", "python benchmarks/scenario_doc.py", "exact",
+          render="scenario_doc:render"),
     Block("sweep-speed", "docs/cosimulation.md", "python benchmarks/bench_sweep.py --write-docs", "measured",
           ("benchmarks/bench_sweep.py",)),
     Block("protocol-params", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:params_table"),
     Block("protocol-layout", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:layout_block"),
+    Block("protocol-config-frames", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:config_frames_block"),
+    Block("protocol-start-rules", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:start_rules_block"),
+    Block("hil-crude-plant", "docs/hil.md", "python benchmarks/crude_plant.py --write-docs", "exact",
+          render="crude_plant:block"),
     Block("bench-bridge", "docs/hil.md", "python benchmarks/bench_bridge.py --write", "measured",
           inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
@@ -135,6 +144,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-faults", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
+    # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
+    Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
+          ("benchmarks/ssp_agreement.py",)),
 )
 
 
