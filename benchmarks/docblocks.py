@@ -130,6 +130,14 @@ BLOCKS: tuple[Block, ...] = (
           inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
           inputs=("benchmarks/pil_report.py",)),
+    # issue 27: the Due firmware linked against the Arduino SAM core: pinned, since its sizes are
+    # deterministic for one compiler and one core (the block's text names both; due_build.py holds
+    # the checked core's version), but the core lives outside the repository, so a test can render
+    # it only where the core is (tests/test_due_build.py does, in CI)
+    Block("due-build", "docs/hil.md", "make due", "pinned", inputs=("benchmarks/due_report.py",)),
+    # issue 27: the FMI 3.0 FMUs' variable tables (value references and types beside FMI 2.0's)
+    Block("fmi3-variables", "docs/fmus.md", "python -m kafsim.fmus.fmi3.docs", "exact",
+          render="kafsim.fmus.fmi3.docs:tables"),
     # issue 13: docs/safety.md (make safety-report: the Monte Carlo of scenarios/safety-*.toml)
     Block("safety-tolerances", "docs/safety.md", "make safety-report", "exact", render="safety_mc:tolerance_doc"),
     Block("safety-bounds", "docs/safety.md", "make safety-report", "exact", render="safety_mc:bounds_doc"),
