@@ -427,3 +427,19 @@ def test_the_ci_examples_run_kafsim_test_and_publish_junit_and_the_report():
     assert "kafsim test scenarios/ --junit build/junit.xml --report build/kafsim-report" in gl["script"]
     assert gl["artifacts"]["reports"]["junit"] == "build/junit.xml" and gl["artifacts"]["when"] == "always"
     assert "build/kafsim-report/" in gl["artifacts"]["paths"]
+
+
+@pytest.mark.parametrize("where", [{"jobs": 1}, {"jobs": 2}, {"scheduler": "local:2"}])
+def test_map_runs_a_function_on_the_workers_in_order_and_raises_its_error(where):
+    """``Runner.map``: what ``kafsim identify`` runs its replays with (issue 25): the results in the
+    items' order whatever finished first, in this process, on the pool and on Dask, and a
+    function's error reaches the caller."""
+    import math
+    from kafsim.sessions.runner import Runner, fmu_set
+    if "scheduler" in where:
+        pytest.importorskip("distributed")
+    items = [float(x) for x in range(40, 0, -1)]
+    with Runner(fmu_set(), **where) as r:
+        assert r.map(math.sqrt, items) == [math.sqrt(x) for x in items]
+        with pytest.raises(ValueError, match="math domain error"):
+            r.map(math.sqrt, [4.0, -1.0, 9.0])

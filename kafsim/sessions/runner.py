@@ -273,6 +273,16 @@ class _InProcess:
     def run(self, task):
         return run_case(task)
 
+    def call(self, fn, *args):
+        """``fn(*args)`` here and now, as a finished future."""
+        from concurrent.futures import Future
+        fut = Future()
+        try:
+            fut.set_result(fn(*args))
+        except BaseException as exc:   # noqa: BLE001 - handed to the caller through the future
+            fut.set_exception(exc)
+        return fut
+
     def close(self, cancel=False):
         pass
 
@@ -293,6 +303,9 @@ class _ProcessPool:
 
     def submit(self, task):
         return self.pool.submit(run_case, task)
+
+    def call(self, fn, *args):
+        return self.pool.submit(fn, *args)
 
     def broken(self, exc) -> bool:
         from concurrent.futures.process import BrokenProcessPool
@@ -355,6 +368,9 @@ class _Dask:
 
     def submit(self, task):
         return self.executor.submit(run_case, task, self.blobs)
+
+    def call(self, fn, *args):
+        return self.executor.submit(fn, *args)
 
     def broken(self, exc) -> bool:
         return False
@@ -457,6 +473,14 @@ class Runner:
     @property
     def where(self) -> str:
         return self._backend.name if self._backend is not None else "-"
+
+    def map(self, fn, items: list) -> list:
+        """``[fn(x) for x in items]`` on this runner's workers (in this process for one item or
+        ``jobs = 1``), in order. ``fn`` is a module-level function (it travels by name to the
+        workers). Unlike :meth:`run`, a worker that dies is not retried: its error is raised."""
+        items = list(items)
+        backend = self._get(len(items))
+        return [f.result() for f in [backend.call(fn, x) for x in items]]
 
     def __enter__(self):
         return self

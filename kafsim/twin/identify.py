@@ -490,15 +490,9 @@ class Evaluator:
         self.close()
 
     def _map(self, tasks):
-        from kafsim.sessions import runner as rn
         if len(tasks) == 1 or self.workers == 1:
             return [_segment_task(t) for t in tasks]
-        backend = self.runner._get(len(tasks))
-        if isinstance(backend, rn._InProcess):
-            return [_segment_task(t) for t in tasks]
-        pool = getattr(backend, "pool", None) or backend.executor
-        futs = [pool.submit(_segment_task, t) for t in tasks]
-        return [f.result() for f in futs]
+        return self.runner.map(_segment_task, tasks)
 
     def residuals(self, values_list: list[dict]) -> list:
         """Per parameter set: all sessions' weighted residuals concatenated (None: the replay diverged)."""
