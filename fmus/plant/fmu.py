@@ -24,6 +24,9 @@ DEG = math.pi / 180.0
 #: robot ROM (sec. 3) bounds the initial pose
 POSE_RANGE = {"theta": (-50 * DEG, 90 * DEG), "phi": (-60 * DEG, 60 * DEG),
               "alpha": (-70 * DEG, 60 * DEG), "psi": (-50 * DEG, 50 * DEG)}
+#: bound of the patient torque inputs: 10x the largest joint MVC of docs/patient.md (a knee extension
+#: of ~3 N m/kg x 150 kg = 450 N m), so no real person is rejected and a unit slip (N mm) is
+PATIENT_TORQUE_MAX = 5000.0
 WORDS = {"theta": "knee F/E", "phi": "foot A/A", "alpha": "ankle P/D", "psi": "foot S/P"}
 
 
@@ -121,6 +124,14 @@ def variables() -> list[Variable]:
           P("integrator", "Integer", start=0, min=0, max=1,
             description="0: exponential RK4 (motor currents' R/L decay exact; the default), 1: classical RK4 "
                         "(for comparison, benchmarks/plant_integration_error.py)")]
+    # appended (issue 23): the patient's torques, the port through which a model of a person acts
+    v += [Variable(f"patient_torque_{j}", "Real", "input", "continuous", unit="N.m", start=0.0,
+                   min=-PATIENT_TORQUE_MAX, max=PATIENT_TORQUE_MAX,
+                   description=f"torque the patient applies at the {WORDS[j]} joint, in its positive direction, "
+                               "held over the step and added to the generalized forces of eq. 13"
+                               + (" (reduced model: through psi = psi_coupling * phi, i.e. psi_coupling x this "
+                                  "on the phi equation; docs/model.md)" if j == "psi" else ""))
+          for j in JOINTS]
     return v
 
 

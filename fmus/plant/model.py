@@ -90,6 +90,10 @@ def lib() -> ctypes.CDLL:
     so.kaf_plant_substeps.argtypes = [ctypes.c_double, ctypes.c_double, ctypes.c_int]
     so.kaf_plant_default_max_substep.restype = ctypes.c_double
     so.kaf_plant_step_rk4.argtypes = [_P, _D, _D, _I, ctypes.c_double, ctypes.c_int]
+    so.kaf_plant_derivatives_ext.argtypes = [_P, _D, _D, _I, _D, _D, _D]
+    so.kaf_plant_step_ext.argtypes = [_P, _D, _D, _I, _D, ctypes.c_double, ctypes.c_int]
+    so.kaf_plant_step_rk4_ext.argtypes = [_P, _D, _D, _I, _D, ctypes.c_double, ctypes.c_int]
+    so.kaf_patient_generalized_forces.argtypes = [_P, _D, _D]
     so.kaf_plant_energy.argtypes = [_P, _D, _D, ctypes.c_int]
     so.kaf_plant_energy.restype = ctypes.c_double
     so.kaf_rb_mass_upper.argtypes = [_D, _D, _D]
@@ -285,23 +289,43 @@ class PlantModel:
             raise FloatingPointError("singular mass matrix")
         return qdd, tpsi.value
 
-    def derivatives(self, x, v, connected=(1, 1, 1)):
-        """State derivative of x = (q[4], qd[4], i[3]) and T_psi, for terminal voltages v[3]."""
+    def derivatives(self, x, v, connected=(1, 1, 1), patient=None):
+        """State derivative of x = (q[4], qd[4], i[3]) and T_psi, for terminal voltages v[3] and
+        the patient's joint torques ``patient[4]`` (N m, theta, phi, alpha, psi; None: no patient)."""
         dx = np.zeros(NX)
         tpsi = ctypes.c_double(0.0)
         con = (ctypes.c_int * 3)(*connected)
-        if self._lib.kaf_plant_derivatives(self._p, _ptr(_arr(x, NX)), _ptr(_arr(v, 3)), con,
-                                           _ptr(dx), ctypes.byref(tpsi)):
+        if patient is None:
+            rc = self._lib.kaf_plant_derivatives(self._p, _ptr(_arr(x, NX)), _ptr(_arr(v, 3)), con,
+                                                 _ptr(dx), ctypes.byref(tpsi))
+        else:
+            rc = self._lib.kaf_plant_derivatives_ext(self._p, _ptr(_arr(x, NX)), _ptr(_arr(v, 3)), con,
+                                                     _ptr(_arr(patient, 4)), _ptr(dx), ctypes.byref(tpsi))
+        if rc:
             raise FloatingPointError("singular mass matrix")
         return dx, tpsi.value
 
-    def step(self, x, v, h: float, substeps: int, connected=(1, 1, 1), method: str = "etdrk4") -> np.ndarray:
-        """x advanced by h seconds with ``substeps`` equal sub-steps (voltages held) of the plant's
-        integrator (``"etdrk4"``: exponential RK4, what the FMU runs) or classical ``"rk4"``."""
+    def patient_generalized_forces(self, patient, tau=(0.0, 0.0, 0.0, 0.0)) -> np.ndarray:
+        """tau[4] plus the generalized forces of the patient's joint torques (reduced model: the
+        psi torque enters the phi equation times psi_coupling; docs/model.md)."""
+        out = np.array(_arr(tau, 4))
+        self._lib.kaf_patient_generalized_forces(self._p, _ptr(_arr(patient, 4)), _ptr(out))
+        return out
+
+    def step(self, x, v, h: float, substeps: int, connected=(1, 1, 1), method: str = "etdrk4",
+             patient=None) -> np.ndarray:
+        """x advanced by h seconds with ``substeps`` equal sub-steps (voltages and ``patient``
+        torques held) of the plant's integrator (``"etdrk4"``: exponential RK4, what the FMU runs)
+        or classical ``"rk4"``."""
         xn = np.array(_arr(x, NX))
         con = (ctypes.c_int * 3)(*connected)
-        fn = {"etdrk4": self._lib.kaf_plant_step, "rk4": self._lib.kaf_plant_step_rk4}[method]
-        if fn(self._p, _ptr(xn), _ptr(_arr(v, 3)), con, float(h), int(substeps)):
+        if patient is None:
+            fn = {"etdrk4": self._lib.kaf_plant_step, "rk4": self._lib.kaf_plant_step_rk4}[method]
+            rc = fn(self._p, _ptr(xn), _ptr(_arr(v, 3)), con, float(h), int(substeps))
+        else:
+            fn = {"etdrk4": self._lib.kaf_plant_step_ext, "rk4": self._lib.kaf_plant_step_rk4_ext}[method]
+            rc = fn(self._p, _ptr(xn), _ptr(_arr(v, 3)), con, _ptr(_arr(patient, 4)), float(h), int(substeps))
+        if rc:
             raise FloatingPointError("plant integration failed (non-finite state)")
         return xn
 

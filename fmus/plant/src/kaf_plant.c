@@ -346,12 +346,32 @@ int kaf_forward_dynamics(const KafPlantParams *p, const double q[4], const doubl
     return 0;
 }
 
+void kaf_patient_generalized_forces(const KafPlantParams *p, const double patient[4], double tau[4])
+{
+    /* Each term is added only when it is non-zero, so that a zero patient torque leaves tau (and
+     * hence the whole trajectory) bit-identical to the plant without patient inputs: x + 0.0 is
+     * not the identity for x = -0.0. */
+    for (int j = 0; j < KAF_NM; j++) if (patient[j] != 0.0) tau[j] += patient[j];
+    if (patient[KAF_PSI] != 0.0) {
+        if (p->reduced) tau[KAF_PHI] += p->psi_coupling * patient[KAF_PSI];  /* virtual work P dpsi = c P dphi */
+        else tau[KAF_PSI] += patient[KAF_PSI];
+    }
+}
+
 int kaf_plant_derivatives(const KafPlantParams *p, const double x[KAF_NX], const double v[KAF_NM],
                           const int connected[KAF_NM], double dx[KAF_NX], double *T_psi)
+{
+    return kaf_plant_derivatives_ext(p, x, v, connected, 0, dx, T_psi);
+}
+
+int kaf_plant_derivatives_ext(const KafPlantParams *p, const double x[KAF_NX], const double v[KAF_NM],
+                              const int connected[KAF_NM], const double patient[4], double dx[KAF_NX],
+                              double *T_psi)
 {
     double q[4] = {x[0], x[1], x[2], x[3]}, qd[4] = {x[4], x[5], x[6], x[7]}, tau[4] = {0, 0, 0, 0}, qdd[4];
     if (p->reduced) { q[3] = p->psi_coupling * q[1]; qd[3] = p->psi_coupling * qd[1]; }
     for (int j = 0; j < KAF_NM; j++) tau[j] = kaf_motor_joint_torque(&p->motor[j], x[8 + j], qd[j]);
+    if (patient) kaf_patient_generalized_forces(p, patient, tau);
     if (kaf_forward_dynamics(p, q, qd, tau, 1, qdd, T_psi)) return -1;
     for (int i = 0; i < 4; i++) { dx[i] = qd[i]; dx[4 + i] = qdd[i]; }
     for (int j = 0; j < KAF_NM; j++) {
@@ -366,17 +386,23 @@ int kaf_plant_derivatives(const KafPlantParams *p, const double x[KAF_NX], const
 int kaf_plant_step_rk4(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
                        const int connected[KAF_NM], double h, int substeps)
 {
+    return kaf_plant_step_rk4_ext(p, x, v, connected, 0, h, substeps);
+}
+
+int kaf_plant_step_rk4_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                           const int connected[KAF_NM], const double patient[4], double h, int substeps)
+{
     double k1[KAF_NX], k2[KAF_NX], k3[KAF_NX], k4[KAF_NX], xt[KAF_NX];
     double dt = h / substeps;
     for (int j = 0; j < KAF_NM; j++) if (connected && !connected[j]) x[8 + j] = 0.0;
     for (int s = 0; s < substeps; s++) {
-        if (kaf_plant_derivatives(p, x, v, connected, k1, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, x, v, connected, patient, k1, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) xt[i] = x[i] + 0.5 * dt * k1[i];
-        if (kaf_plant_derivatives(p, xt, v, connected, k2, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xt, v, connected, patient, k2, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) xt[i] = x[i] + 0.5 * dt * k2[i];
-        if (kaf_plant_derivatives(p, xt, v, connected, k3, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xt, v, connected, patient, k3, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) xt[i] = x[i] + dt * k3[i];
-        if (kaf_plant_derivatives(p, xt, v, connected, k4, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xt, v, connected, patient, k4, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) x[i] += dt / 6.0 * (k1[i] + 2 * k2[i] + 2 * k3[i] + k4[i]);
     }
     if (p->reduced) { x[3] = p->psi_coupling * x[1]; x[7] = p->psi_coupling * x[5]; }
@@ -445,6 +471,21 @@ int kaf_plant_step(const KafPlantParams *p, double x[KAF_NX], const double v[KAF
 int kaf_plant_step_cached(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
                           const int connected[KAF_NM], double h, int substeps, KafEtdCoefficients *k)
 {
+    return kaf_plant_step_cached_ext(p, x, v, connected, 0, h, substeps, k);
+}
+
+int kaf_plant_step_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                       const int connected[KAF_NM], const double patient[4], double h, int substeps)
+{
+    KafEtdCoefficients k;
+    k.dt = 0.0;
+    return kaf_plant_step_cached_ext(p, x, v, connected, patient, h, substeps, &k);
+}
+
+int kaf_plant_step_cached_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                              const int connected[KAF_NM], const double patient[4], double h, int substeps,
+                              KafEtdCoefficients *k)
+{
     double n1[KAF_NX], n2[KAF_NX], n3[KAF_NX], n4[KAF_NX], xa[KAF_NX], xb[KAF_NX], xc[KAF_NX];
     double c[KAF_NX], E[KAF_NX], E2[KAF_NX], Q[KAF_NX], f1[KAF_NX], f2[KAF_NX], f3[KAF_NX];
     double dt = h / substeps;
@@ -462,16 +503,16 @@ int kaf_plant_step_cached(const KafPlantParams *p, double x[KAF_NX], const doubl
         if (connected && !connected[j]) x[i] = 0.0;   /* open leads: i = 0, di/dt = 0, stays 0 */
     }
     for (int s = 0; s < substeps; s++) {
-        if (kaf_plant_derivatives(p, x, v, connected, n1, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, x, v, connected, patient, n1, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) { n1[i] -= c[i] * x[i]; xa[i] = E2[i] * x[i] + Q[i] * n1[i]; }
-        if (kaf_plant_derivatives(p, xa, v, connected, n2, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xa, v, connected, patient, n2, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) { n2[i] -= c[i] * xa[i]; xb[i] = E2[i] * x[i] + Q[i] * n2[i]; }
-        if (kaf_plant_derivatives(p, xb, v, connected, n3, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xb, v, connected, patient, n3, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) {
             n3[i] -= c[i] * xb[i];
             xc[i] = E2[i] * xa[i] + Q[i] * (2.0 * n3[i] - n1[i]);
         }
-        if (kaf_plant_derivatives(p, xc, v, connected, n4, 0)) return -1;
+        if (kaf_plant_derivatives_ext(p, xc, v, connected, patient, n4, 0)) return -1;
         for (int i = 0; i < KAF_NX; i++) {
             n4[i] -= c[i] * xc[i];
             x[i] = E[i] * x[i] + f1[i] * n1[i] + 2.0 * f2[i] * (n2[i] + n3[i]) + f3[i] * n4[i];

@@ -128,6 +128,25 @@ double kaf_plant_default_max_substep(void);
 int  kaf_plant_step_rk4(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
                         const int connected[KAF_NM], double h, int substeps);
 
+/* ---- the patient's torques (issue 23; docs/model.md "Patient torques")
+ * patient[4] = (P_theta, P_phi, P_alpha, P_psi), N m at the anatomical joints, each in its joint's
+ * positive direction, added to the generalized forces of eq. 13. Full model: Q_j += P_j. Reduced
+ * model (psi = c phi, eq. 18): P_psi acts through the constraint, its virtual work P_psi dpsi =
+ * c P_psi dphi adds c P_psi to the phi equation (the psi equation, which defines T_psi, is unchanged).
+ * The _ext variants take patient (NULL = no patient); the functions without _ext are them with NULL.
+ * A zero entry adds nothing (not even +0.0), so zero patient torques give bit-identical states. */
+void kaf_patient_generalized_forces(const KafPlantParams *p, const double patient[4], double tau[4]);
+int  kaf_plant_derivatives_ext(const KafPlantParams *p, const double x[KAF_NX], const double v[KAF_NM],
+                               const int connected[KAF_NM], const double patient[4], double dx[KAF_NX],
+                               double *T_psi);
+int  kaf_plant_step_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                        const int connected[KAF_NM], const double patient[4], double h, int substeps);
+int  kaf_plant_step_cached_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                               const int connected[KAF_NM], const double patient[4], double h, int substeps,
+                               KafEtdCoefficients *k);
+int  kaf_plant_step_rk4_ext(const KafPlantParams *p, double x[KAF_NX], const double v[KAF_NM],
+                            const int connected[KAF_NM], const double patient[4], double h, int substeps);
+
 /* Total energy: kinetic (eq. 10) + gravity + springs (eq. 11), plus the rotor kinetic energy
  * 1/2 J N^2 qd^2 when with_motor_inertia. */
 double kaf_plant_energy(const KafPlantParams *p, const double q[4], const double qd[4], int with_motor_inertia);

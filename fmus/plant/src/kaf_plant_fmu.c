@@ -11,8 +11,10 @@ static void write_outputs(ModelData *m, const double v[KAF_NM], double t)
     const KafPlantParams *p = &m->internal.params;
     const double *x = m->internal.x;
     const int con[KAF_NM] = {m->motor_connected_theta, m->motor_connected_phi, m->motor_connected_alpha};
+    const double pat[4] = {m->patient_torque_theta, m->patient_torque_phi, m->patient_torque_alpha,
+                           m->patient_torque_psi};
     double dx[KAF_NX], T_psi = 0.0;
-    kaf_plant_derivatives(p, x, v, con, dx, &T_psi);
+    kaf_plant_derivatives_ext(p, x, v, con, pat, dx, &T_psi);
     m->theta = x[0]; m->phi = x[1]; m->alpha = x[2]; m->psi = x[3];
     m->theta_dot = x[4]; m->phi_dot = x[5]; m->alpha_dot = x[6]; m->psi_dot = x[7];
     m->current_theta = x[8]; m->current_phi = x[9]; m->current_alpha = x[10];
@@ -104,8 +106,12 @@ int model_do_step(ModelData *m, double t, double h, char *msg, size_t n)
     const double dt = h / nsub;
     double x0[KAF_NX];
     memcpy(x0, m->internal.x, sizeof x0);
-    const int rc = m->integrator == 1 ? kaf_plant_step_rk4(p, m->internal.x, v, con, h, nsub)
-                                      : kaf_plant_step_cached(p, m->internal.x, v, con, h, nsub, &m->internal.etd);
+    /* the patient's torques (issue 23), held over the step like the duties */
+    const double pat[4] = {m->patient_torque_theta, m->patient_torque_phi, m->patient_torque_alpha,
+                           m->patient_torque_psi};
+    const int rc = m->integrator == 1 ? kaf_plant_step_rk4_ext(p, m->internal.x, v, con, pat, h, nsub)
+                                      : kaf_plant_step_cached_ext(p, m->internal.x, v, con, pat, h, nsub,
+                                                                  &m->internal.etd);
     if (rc == -1) {
         memcpy(m->internal.x, x0, sizeof x0);
         snprintf(msg, n, "plant step from t = %.9g s by %g s failed: the mass matrix became singular "
