@@ -35,11 +35,13 @@ CONNECTIONS = (
 
 
 def specs():
-    """The FmuSpec of every FMU of the rig, by model identifier."""
+    """The FmuSpec of every FMU kafsim builds, by model identifier: the rig's (COMPONENTS) and
+    KafPatient (built and documented with them, not yet a component of KafRig.ssp, issue 23)."""
     from kafsim.fmus.board_io.fmu import board_io_spec
     from kafsim.fmus.controller.fmu import controller_spec
+    from kafsim.fmus.patient.fmu import patient_spec
     from kafsim.fmus.plant.fmu import plant_spec
-    return {s.model_identifier: s for s in (plant_spec(), board_io_spec(), controller_spec())}
+    return {s.model_identifier: s for s in (plant_spec(), board_io_spec(), controller_spec(), patient_spec())}
 
 
 def _sha256(path: Path) -> str:
