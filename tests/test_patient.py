@@ -52,8 +52,10 @@ def test_tissue_zero_inside_rom_steep_outside_continuous_at_bounds(j):
     for eps in (1e-9, 1e-7):
         assert abs(f(p.rom_min[j] - eps)) <= 1.5 * p.tissue_b_low[j] * eps * 1.001
         assert abs(f(p.rom_max[j] + eps)) <= 0.8 * p.tissue_b_high[j] * eps * 1.001
-    # steep: 10 degrees beyond the bound the tissue stiffness is several times its value at the bound
-    assert f(p.rom_max[j] + 10.5 * DEG) - f(p.rom_max[j] + 9.5 * DEG) < 2.0 * (f(p.rom_max[j] + 1 * DEG) - 0.0)
+    # steep: 10 degrees beyond the bound the tissue is more than twice as stiff as at the bound
+    stiff = lambda q: abs(f(q + 0.5 * DEG) - f(q - 0.5 * DEG)) / DEG  # noqa: E731
+    assert stiff(p.rom_max[j] + 10 * DEG) > 2.0 * stiff(p.rom_max[j] + 0.5 * DEG)
+    assert stiff(p.rom_min[j] - 10 * DEG) > 2.0 * stiff(p.rom_min[j] - 0.5 * DEG)
 
 
 def test_default_tissue_is_silent_over_the_robot_rom():
@@ -107,16 +109,23 @@ def test_reflex_absent_below_threshold_present_after_the_delay_above(mas):
     assert np.all(above["total"] == above["reflex"])
 
 
-def test_reflex_scales_with_mas_grade():
-    speed = 150 * DEG
-    peaks = []
+@pytest.mark.parametrize("speed_deg", [120.0, 200.0, 400.0])
+def test_reflex_scales_with_mas_grade(speed_deg):
+    """Higher grade: more torque at the same stretch speed, from a higher gain (per rad/s above the
+    threshold) and a lower threshold, both strictly monotone over 0, 1, 1+, 2, 3."""
+    speed = speed_deg * DEG
+    peaks, gains = [], []
     for grade in ("0", "1", "1+", "2", "3"):
         p = default_params()
         p.mas = MAS_GRADES[grade]
         _, r = _run(p, [0.0] * 4, [speed, 0, 0, 0], 0.5)
         peaks.append(-r["reflex"][-1, 0])
-    assert peaks[0] == 0.0
+        # the gain seen just above the threshold: torque per rad/s of excess speed
+        excess = [lib().kaf_patient_reflex_excitation(ctypes.byref(p), 0, v) for v in (speed, speed + 0.1)]
+        gains.append((excess[0] - excess[1]) / 0.1)
+    assert peaks[0] == 0.0 and gains[0] == 0.0
     assert all(b > a for a, b in zip(peaks, peaks[1:])), peaks
+    assert all(b > a for a, b in zip(gains, gains[1:])), gains
 
 
 def test_reflex_direction_parameter():
