@@ -461,6 +461,7 @@ def test_recording_metadata_names_the_fmus_the_session_ran(tmp_path):
     default = run_metadata(sc)
     assert default["KafPlant_sha256"] == sha(built["KafPlant"])
     assert default["KafController_sha256"] == sha(built["KafController"])
+    assert "KafPatient_sha256" not in default     # built beside the rig's FMUs, not run (issue 23)
 
     other = tmp_path / "other.fmu"                       # any other FMU stands in for a user's controller
     shutil.copy(built["KafBoardIO"], other)

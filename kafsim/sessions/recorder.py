@@ -50,7 +50,7 @@ def run_metadata(sc, fmu_dir=None, controller_fmu=None) -> dict[str, str]:
     controller's place (``kafsim run --controller-fmu``)."""
     from importlib.metadata import version
     from fmpy import read_model_description
-    from kafsim.fmus.rig import build_all
+    from kafsim.fmus.rig import COMPONENTS, build_all
     from kafsim.orchestrator.session import controller_parameters, plant_parameters_for
     meta = {"kafsim_version": version("kafsim"), "git_revision": _git_revision(), "scenario": sc.name,
             "scenario_toml": sc.text, "order": sc.order, "tick_us": str(sc.tick_us),
@@ -58,10 +58,11 @@ def run_metadata(sc, fmu_dir=None, controller_fmu=None) -> dict[str, str]:
             "controller_parameters": json.dumps(controller_parameters(sc), sort_keys=True),
             "quantisation": json.dumps(sc.quantisation.__dict__, sort_keys=True),
             "faults": json.dumps([f.__dict__ for f in sc.faults])}
+    run = set(COMPONENTS.values())   # the rig's FMUs (KafPatient is built beside them, not run yet)
     if fmu_dir is None:
-        files = {name: path for name, path in build_all().items() if path.suffix == ".fmu"}
+        files = {name: path for name, path in build_all().items() if path.suffix == ".fmu" and name in run}
     else:
-        files = {path.stem: path for path in sorted(Path(fmu_dir).glob("*.fmu"))}
+        files = {path.stem: path for path in sorted(Path(fmu_dir).glob("*.fmu")) if path.stem in run}
     if controller_fmu is not None:
         files["KafController"] = Path(controller_fmu)
     for name, path in files.items():
