@@ -146,7 +146,7 @@ def test_controller_declares_a_fixed_step(fmus):
     assert md.defaultExperiment.stepSize == "0.001" or float(md.defaultExperiment.stepSize) == 1e-3
 
 
-@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO", "KafPatient"])
 def test_model_description_a_recipient_trusts(fmus, mid):
     """Units on every Real, a DefaultExperiment with stop time and step, copyright and license, and
     documentation/index.html with every variable (issue 15)."""

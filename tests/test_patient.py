@@ -463,3 +463,73 @@ def test_plant_fmu_patient_inputs_act_on_the_leg(fmus):
     assert got.tobytes() == _core_run(P).tobytes()
     rest = _core_run(None)
     assert got[-1, 0] > rest[-1, 0] + 1e-3 and got[-1, 2] > rest[-1, 2] + 1e-4
+
+
+def _with_rom_max(rom_max):
+    p = default_params(65.0)
+    p.rom_max[0] = rom_max
+    return p
+
+
+def test_patient_fmu_drives_the_plant_fmu_into_its_contracture(fmus):
+    """KafPatient -> KafPlant at 1 ms (the coupling of the next step, here by hand): a constant knee
+    extension effort pushes the leg past the patient's rom_max, where the tissue stops it. Without the
+    gearbox's Coulomb friction (tau_c_theta = 0) the knee swings; gravity, spring and damper only take
+    energy (the theta motor's leads are open), so it cannot pass the angle where the tissue's work
+    equals the effort's."""
+    from fmpy import extract, read_model_description
+    from fmpy.fmi2 import FMU2Slave
+
+    def slave(mid, real=None, integer=None, boolean=None):
+        path = str(fmus[mid])
+        md = read_model_description(path)
+        vr = {v.name: v.valueReference for v in md.modelVariables}
+        s = FMU2Slave(guid=md.guid, unzipDirectory=extract(path), modelIdentifier=mid, instanceName=mid)
+        s.instantiate()
+        s.setupExperiment(startTime=0.0)
+        s.enterInitializationMode()
+        for k, val in (real or {}).items():
+            s.setReal([vr[k]], [val])
+        for k, val in (integer or {}).items():
+            s.setInteger([vr[k]], [val])
+        for k, val in (boolean or {}).items():
+            s.setBoolean([vr[k]], [val])
+        s.exitInitializationMode()
+        return s, vr
+
+    rom_max, fraction = 30 * DEG, 0.1
+    theta0 = 28 * DEG
+    plant, pv = slave("KafPlant", {"theta_start": theta0, "tau_c_theta": 0.0},
+                      boolean={"motor_connected_theta": False})   # no back-EMF braking either
+    pat, av = slave("KafPatient", {"rom_max_theta": rom_max, "effort_fraction_theta": fraction},
+                    {"effort_kind": EFFORT_KINDS["constant"]})
+    joint_out = [pv[n] for n in (*JOINTS, *(f"{j}_dot" for j in JOINTS))]
+    joint_in = [av[n] for n in (*JOINTS, *(f"{j}_dot" for j in JOINTS))]
+    torque_out = [av[f"patient_torque_{j}"] for j in JOINTS]
+    torque_in = [pv[f"patient_torque_{j}"] for j in JOINTS]
+    h, theta, tissue = 1e-3, [], []
+    for k in range(3000):
+        pat.setReal(joint_in, plant.getReal(joint_out))
+        plant.setReal(torque_in, pat.getReal(torque_out))
+        plant.doStep(k * h, h)
+        pat.doStep(k * h, h)
+        theta.append(plant.getReal([pv["theta"]])[0])
+        tissue.append(pat.getReal([av["tissue_theta"]])[0])
+    for s in (plant, pat):
+        s.terminate()
+        s.freeInstance()
+    p = default_params(65.0)
+    effort = fraction * p.mvt_pos[0] * 65.0
+    k, b = p.tissue_k_high[0], p.tissue_b_high[0]
+    work = lambda th: effort * (th - theta0) - k * ((math.exp(b * (th - rom_max)) - 1) / b - (th - rom_max))  # noqa: E731
+    lo, hi = rom_max, rom_max + 1.0          # bisection for work(wall) = 0 beyond rom_max
+    for _ in range(100):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if work(mid) > 0 else (lo, mid)
+    wall = lo
+    theta, tissue = np.array(theta), np.array(tissue)
+    assert theta.max() > rom_max + 1 * DEG and tissue.min() < -1.0
+    assert theta.max() < wall
+    # the tissue output follows the plant's angle of the step before (no feedthrough)
+    for i in range(1, len(theta)):
+        assert tissue[i] == lib().kaf_patient_tissue(ctypes.byref(_with_rom_max(rom_max)), 0, theta[i - 1])
