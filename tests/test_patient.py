@@ -533,3 +533,28 @@ def test_patient_fmu_drives_the_plant_fmu_into_its_contracture(fmus):
     # the tissue output follows the plant's angle of the step before (no feedthrough)
     for i in range(1, len(theta)):
         assert tissue[i] == lib().kaf_patient_tissue(ctypes.byref(_with_rom_max(rom_max)), 0, theta[i - 1])
+
+
+@pytest.mark.parametrize("reduced", [True, False])
+def test_energy_balance_with_patient_torques(reduced):
+    """E(t) - E(0) = integral of (T_psi psi_dot + P . qd): the patient's torques do exactly their work
+    P . qd (with psi_dot = c phi_dot in the reduced model), on top of the paper's T_psi (docs/model.md)."""
+    from scipy.integrate import solve_ivp
+    p = plant_parameters(2, reduced=reduced)
+    p.b_theta = 0.0
+    for j in range(3):
+        p.motor[j].tau_c, p.motor[j].b = 0.0, 0.0
+    m = PlantModel(p)
+    P = np.array([2.0, -0.7, 1.1, 0.9])
+
+    def f(t, y):
+        dx, tpsi = m.derivatives(y[:11], [0.0] * 3, connected=(0, 0, 0), patient=P)
+        return np.concatenate([dx, [tpsi * y[7] + P @ y[4:8]]])
+
+    x0 = m.consistent_state([0.5, 0.2, -0.3, 0.1])
+    sol = solve_ivp(f, (0, 2.0), np.concatenate([x0, [0.0]]), method="DOP853", rtol=1e-11, atol=1e-11,
+                    t_eval=np.linspace(0, 2.0, 201))
+    E = np.array([m.energy(y[:4], y[4:8], with_motor_inertia=True) for y in sol.y.T])
+    work = sol.y[11]
+    assert np.abs(P @ (sol.y[:4, -1] - x0[:4])) > 1e-2        # the patient does real work
+    np.testing.assert_allclose(E - E[0], work, atol=1e-7 * np.abs(E - E[0]).max())
