@@ -110,12 +110,21 @@ BLOCKS: tuple[Block, ...] = (
           "measured", ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",
           render="summary_keys:render"),
+    # issue 22: every key of a scenario file, from the schema the parser checks against
+    Block("scenario-keys", "docs/scenarios.md", "python benchmarks/scenario_doc.py", "exact",
+          render="scenario_doc:render"),
     Block("sweep-speed", "docs/cosimulation.md", "python benchmarks/bench_sweep.py --write-docs", "measured",
           ("benchmarks/bench_sweep.py",)),
     Block("protocol-params", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:params_table"),
     Block("protocol-layout", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
           render="kafsim.hw_bridge.protocol_doc:layout_block"),
+    Block("protocol-config-frames", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:config_frames_block"),
+    Block("protocol-start-rules", "docs/protocol.md", "python -m kafsim.hw_bridge.protocol_doc", "exact",
+          render="kafsim.hw_bridge.protocol_doc:start_rules_block"),
+    Block("hil-crude-plant", "docs/hil.md", "python benchmarks/crude_plant.py --write-docs", "exact",
+          render="crude_plant:block"),
     Block("bench-bridge", "docs/hil.md", "python benchmarks/bench_bridge.py --write", "measured",
           inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
@@ -127,6 +136,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-faults", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
+    # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
+    Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
+          ("benchmarks/ssp_agreement.py",)),
 )
 
 
@@ -519,6 +531,51 @@ def stale_blocks() -> list[str]:
     return problems
 
 
-if __name__ == "__main__":
-    for line in stale_blocks() or ["all generated blocks are current"]:
+def stale_commands() -> list[str]:
+    """The commands that bring every stale block up to date, each once, in registry order."""
+    stale = {bid for bid in (b.id for b in BLOCKS) if any(f"block {bid} " in line for line in stale_blocks())}
+    out = []
+    for b in BLOCKS:
+        if b.id in stale and b.command not in out:
+            out.append(b.command)
+    return out
+
+
+def _run(command: str) -> int:
+    """Run a registered command from the repository root, ``python`` being this interpreter."""
+    import shlex
+    import subprocess
+    argv = shlex.split(command)
+    if argv[0] == "python":
+        argv[0] = sys.executable
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ.get('PATH', '')}"}
+    return subprocess.run(argv, cwd=REPO, env=env).returncode
+
+
+def main(argv=None) -> int:
+    import argparse
+    ap = argparse.ArgumentParser(description="List the generated blocks that are not current; "
+                                             "--run-stale runs the command of each, once.")
+    ap.add_argument("--run-stale", action="store_true", help="run the commands that regenerate the stale blocks")
+    args = ap.parse_args(argv)
+    if not args.run_stale:
+        for line in stale_blocks() or ["all generated blocks are current"]:
+            print(line)
+        return 0
+    commands = stale_commands()
+    for i, command in enumerate(commands, 1):
+        state, detail = machine_state()
+        print(f"[{i}/{len(commands)}] {command}  (machine {state}: {detail})", flush=True)
+        t0 = time.perf_counter()
+        rc = _run(command)
+        print(f"[{i}/{len(commands)}] {command}: exit {rc} after {time.perf_counter() - t0:.0f} s", flush=True)
+        if rc != 0:
+            return rc
+    left = stale_blocks()
+    for line in left or ["all generated blocks are current"]:
         print(line)
+    return 1 if left else 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
