@@ -16,6 +16,7 @@ import math
 
 from kafsim.fmus.fmu_builder import Experiment, FmuSpec, Variable
 from kafsim.fmus.patient.model import JOINTS, NKICKS, PATIENT_SOURCES, SRC_DIR, default_params
+from kafsim.fmus.plant.fmu import PATIENT_TORQUE_MAX as TORQUE_MAX   # the plant's patient_torque_* bound
 
 __all__ = ["MODEL_IDENTIFIER", "variables", "patient_spec"]
 
@@ -23,8 +24,6 @@ MODEL_IDENTIFIER = "KafPatient"
 WORDS = {"theta": "knee F/E", "phi": "foot A/A", "alpha": "ankle P/D", "psi": "foot S/P"}
 POS = {"theta": "extension", "phi": "adduction", "alpha": "dorsiflexion", "psi": "supination"}
 NEG = {"theta": "flexion", "phi": "abduction", "alpha": "plantarflexion", "psi": "pronation"}
-#: the largest patient torque a parameter may ask for (the plant's patient_torque_* bound)
-TORQUE_MAX = 5000.0
 
 
 def variables() -> list[Variable]:

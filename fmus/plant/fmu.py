@@ -24,8 +24,8 @@ DEG = math.pi / 180.0
 #: robot ROM (sec. 3) bounds the initial pose
 POSE_RANGE = {"theta": (-50 * DEG, 90 * DEG), "phi": (-60 * DEG, 60 * DEG),
               "alpha": (-70 * DEG, 60 * DEG), "psi": (-50 * DEG, 50 * DEG)}
-#: bound of the patient torque inputs: 10x the largest joint MVC of docs/patient.md (a knee extension
-#: of ~3 N m/kg x 150 kg = 450 N m), so no real person is rejected and a unit slip (N mm) is
+#: bound of the patient torque inputs: over 10x the largest maximal voluntary torque of docs/patient.md
+#: (knee extension 2.5 N m/kg x 150 kg = 375 N m), so no real person is rejected and a unit slip (N mm) is
 PATIENT_TORQUE_MAX = 5000.0
 WORDS = {"theta": "knee F/E", "phi": "foot A/A", "alpha": "ankle P/D", "psi": "foot S/P"}
 
