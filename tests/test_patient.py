@@ -558,3 +558,22 @@ def test_energy_balance_with_patient_torques(reduced):
     work = sol.y[11]
     assert np.abs(P @ (sol.y[:4, -1] - x0[:4])) > 1e-2        # the patient does real work
     np.testing.assert_allclose(E - E[0], work, atol=1e-7 * np.abs(E - E[0]).max())
+
+
+def test_a_scenario_may_hold_a_constant_patient_torque_as_a_plant_start_value(tmp_path):
+    """Until KafPatient joins the sessions, [plant] patient_torque_<j> (a plant input's start value, held:
+    no connection drives it) is a constant patient torque; at 0 the session is the default one."""
+    import json
+    from kafsim.cli import main
+    out = {}
+    for v in ("0", "0.0", "3"):
+        f = tmp_path / f"s{v}.json"
+        assert main(["run", "paper-sim", "--duration", "2", "--no-record", "--quiet",
+                     "--set", f"plant.patient_torque_theta={v}", "--summary-json", str(f)]) == 0
+        out[v] = json.loads(f.read_text())
+    f = tmp_path / "default.json"
+    assert main(["run", "paper-sim", "--duration", "2", "--no-record", "--quiet", "--summary-json", str(f)]) == 0
+    default = json.loads(f.read_text())
+    keep = lambda s: {k: s[k] for k in ("rms_deg", "peak_torque_nm", "rom_deg", "peak_current_a")}  # noqa: E731
+    assert keep(out["0"]) == keep(default) == keep(out["0.0"])
+    assert out["3"]["rom_deg"]["theta"][1] > default["rom_deg"]["theta"][1] + 0.1   # the leg is pushed up
