@@ -37,7 +37,7 @@ def fmi2(tmp_path_factory):
     return {mid: build_fmu(spec, out, platforms=("linux64",)) for mid, spec in specs().items()}
 
 
-@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO", "KafPatient"])
 def test_fmpy_validates_fmi3(fmi3, mid):
     from fmpy.validation import validate_fmu
     assert validate_fmu(str(fmi3[mid])) == []
@@ -62,7 +62,7 @@ def test_fmpy_validates_fmi3(fmi3, mid):
     assert [u.variable.name for u in md.outputs] == [v.name for v in spec.variables if v.causality == "output"]
 
 
-@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO", "KafPatient"])
 def test_fmpy_simulates_fmi3_as_fmi2(fmi2, fmi3, mid):
     """fmpy's own master with its defaults (start values, no inputs): the same rows."""
     kw = dict(stop_time=0.2, step_size=TICK, output_interval=TICK)
@@ -235,7 +235,7 @@ def test_fmi3_archives_are_reproducible(fmi3, tmp_path):
             assert root.get("fmiVersion") == "3.0"
 
 
-@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
+@pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO", "KafPatient"])
 def test_fmusim_runs_fmi3_as_fmi2(fmi2, fmi3, mid, tmp_path):
     """The Reference-FMUs' fmusim (a C host) with its defaults: the FMI 3.0 FMU's CSV is byte for byte
     the FMI 2.0 FMU's. fmusim is not packaged; point KAFSIM_FMUSIM at a build of it (docs/fmus.md)."""
