@@ -15,6 +15,7 @@ import pytest
 
 from kafsim.fmus.patient.model import (BUF, EFFORT_KINDS, JOINTS, MAS_GRADES, Patient, check,
                                        default_params, lib)
+from kafsim.errors import InputError
 from kafsim.fmus.plant.model import PlantModel, plant_parameters
 
 DEG = math.pi / 180.0
@@ -263,8 +264,9 @@ def test_delays_beyond_the_delay_line_are_rejected():
     p.reaction_delay = 0.3
     msg = check(p)
     assert "reaction_delay" in msg and str(BUF) in msg
-    with pytest.raises(ValueError, match="reaction_delay"):
+    with pytest.raises(InputError, match="reaction_delay") as exc:
         Patient(p)
+    assert exc.value.field == "reaction_delay"
 
 
 # ------------------------------------------------------------------ the FMU
@@ -313,8 +315,12 @@ def test_fmu_simulates_with_fmpy_like_the_core(fmus, step):
 
 def test_fmu_rejects_a_non_grade_mas(fmus):
     from fmpy import simulate_fmu
-    with pytest.raises(Exception):
-        simulate_fmu(str(fmus["KafPatient"]), stop_time=0.01, start_values={"mas": 2.5})
+    from fmpy.fmi1 import FMICallException
+    logged = []
+    with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+        simulate_fmu(str(fmus["KafPatient"]), stop_time=0.01, start_values={"mas": 2.5},
+                     logger=lambda *a: logged.append(a[-1].decode() if isinstance(a[-1], bytes) else str(a[-1])))
+    assert any("mas = 2.5 is not a Modified Ashworth grade" in m for m in logged), logged
 
 
 def test_fmu_state_get_set_serialize_with_the_random_kicks(fmus):

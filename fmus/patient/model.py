@@ -17,10 +17,11 @@ from pathlib import Path
 
 import numpy as np
 
+from kafsim.errors import InputError
 from kafsim.native import load_library
 
 __all__ = ["SRC_DIR", "PATIENT_SOURCES", "JOINTS", "EFFORT_KINDS", "MAS_GRADES", "NJ", "NKICKS", "BUF",
-           "KafPatientParams", "KafPatientState", "KafPatientOutput", "lib", "default_params", "check", "Patient"]
+           "KafPatientParams", "KafPatientState", "KafPatientOutput", "lib", "default_params", "check", "PatientParameterError", "Patient"]
 
 SRC_DIR = Path(__file__).resolve().parent / "src"
 PATIENT_SOURCES = [SRC_DIR / "kaf_patient.c"]
@@ -116,6 +117,15 @@ def check(p: KafPatientParams) -> str | None:
     return buf.value.decode() if lib().kaf_patient_check(ctypes.byref(p), buf, 512) else None
 
 
+class PatientParameterError(InputError):
+    """A patient parameter the core refuses (kaf_patient_check): its message names the parameter, the
+    value and what is allowed; ``field`` is the parameter."""
+
+    def __init__(self, message: str):
+        super(InputError, self).__init__(message)   # the core's message as it is
+        self.field, self.value, self.allowed = message.split(" = ", 1)[0], None, message
+
+
 class Patient:
     """One patient: the core's parameters and state, advanced like the FMU (inputs held per call)."""
 
@@ -123,7 +133,7 @@ class Patient:
         self.params = params if params is not None else default_params()
         msg = check(self.params)
         if msg:
-            raise ValueError(msg)
+            raise PatientParameterError(msg)
         self._lib = lib()
         self.state = KafPatientState()
         self._pp, self._sp = ctypes.byref(self.params), ctypes.byref(self.state)
