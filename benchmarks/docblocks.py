@@ -106,6 +106,9 @@ BLOCKS: tuple[Block, ...] = (
           inputs=("benchmarks/crash_loss.py",)),
     Block("recording-speed", "docs/recording.md", "python benchmarks/bench_recording.py --write-doc", "measured",
           inputs=("benchmarks/bench_recording.py",)),
+    # issue 26: every size, cost and memory figure of a recorded session, in one run
+    Block("recording-size", "docs/recording.md", "python benchmarks/bench_recording_size.py --write-doc", "measured",
+          inputs=("benchmarks/bench_recording_size.py",)),
     Block("plant-integration-error", "docs/model.md", "python benchmarks/plant_integration_error.py --write-docs",
           "measured", ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",

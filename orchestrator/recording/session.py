@@ -53,7 +53,7 @@ from kafsim.orchestrator.recording.writer import MESSAGE_OVERHEAD, IndexPairs, M
 
 __all__ = ["SessionRecorder", "RECORD_COLUMNS", "TOPICS", "JOINT_NAMES", "MOTOR_NAMES",
            "TF_PERIOD_NS", "LOG_NAME", "METADATA_NAME", "CRASH_LOSS_BOUND_NS", "MAX_HANDOVER_NS",
-           "FLUSH_INTERVAL_NS"]
+           "FLUSH_INTERVAL_NS", "DEFAULT_COMPRESSION"]
 
 #: joint names of the JointState messages, in q order
 JOINT_NAMES = ["theta", "phi", "alpha", "psi"]
@@ -85,6 +85,9 @@ MAX_HANDOVER_NS = 50_000_000
 #: default flush interval: the chunk in flight (at most one interval) plus the block being handed
 #: over (``record_block``) or the rows held (``record``) stay within the crash bound
 FLUSH_INTERVAL_NS = CRASH_LOSS_BOUND_NS - MAX_HANDOVER_NS
+
+#: chunk compression of a recording when the caller names none (docs/recording.md, "File layout")
+DEFAULT_COMPRESSION = "lz4"
 
 #: /tf is published every 20 ms of simulated time (50 Hz)
 TF_PERIOD_NS = 20_000_000
@@ -180,8 +183,8 @@ class SessionRecorder:
         Default :data:`FLUSH_INTERVAL_NS`, or one tick if ticks are longer (then a chunk holds one
         tick, and a crash loses up to one tick plus the block handed over). A longer interval
         breaks the crash bound.
-    compression : {"lz4", ""}
-        Chunk compression.
+    compression : {"lz4", "zstd", ""}, optional
+        Chunk compression (default :data:`DEFAULT_COMPRESSION`).
     background : bool
         Encode and write chunks on a writer thread (default); False: in the caller's thread.
 
@@ -194,7 +197,7 @@ class SessionRecorder:
     def __init__(self, path: str | Path, *, scenario_name: str, tick_ns: int, z_B: float,
                  metadata: dict[str, str], scenario_text: str | None = None,
                  scenario_filename: str | None = None, flush_interval_ns: int | None = None,
-                 compression: str = "lz4", background: bool = True):
+                 compression: str | None = None, background: bool = True):
         if int(tick_ns) != tick_ns or tick_ns <= 0:
             raise ValueError(f"tick_ns = {tick_ns!r}: a whole number of ns > 0")
         if flush_interval_ns is None:
@@ -206,6 +209,8 @@ class SessionRecorder:
         self.flush_interval_ns = int(flush_interval_ns)
         urdf = robot_urdf(self.z_B)                    # also checks z_B
         self.path.parent.mkdir(parents=True, exist_ok=True)
+        if compression is None:
+            compression = DEFAULT_COMPRESSION
         self._w = w = McapWriter(self.path, compression=compression, profile="ros2",
                                  library="kafsim recorder", background=background)
         self.wall_clock_start = _iso_utc_now()

@@ -38,6 +38,7 @@ import os
 import queue
 import struct
 import threading
+import time
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -45,13 +46,17 @@ from typing import Iterable, Sequence
 import numpy as np
 
 __all__ = ["MAGIC", "Opcode", "RecordGroup", "McapWriter", "IndexPairs", "message_record", "encode_record",
-           "string_field", "map_field", "COMPRESSIONS"]
+           "string_field", "map_field", "COMPRESSIONS", "ZSTD_LEVEL"]
 
 #: the 8 bytes at the start and the end of every MCAP file
 MAGIC = b"\x89MCAP0\r\n"
 
-#: chunk compressions this writer offers ("" = none)
-COMPRESSIONS = ("lz4", "")
+#: chunk compressions this writer offers ("" = none); both codecs' bindings release the GIL while
+#: they compress, so the writer thread compresses while the step kernel runs
+COMPRESSIONS = ("lz4", "zstd", "")
+#: zstd level of ``compression="zstd"`` (docs/recording.md: level 3 is zstd's default; the size and
+#: CPU of levels 1, 3 and 9 are measured by benchmarks/bench_recording_size.py)
+ZSTD_LEVEL = 3
 
 
 class Opcode:
@@ -187,8 +192,8 @@ class McapWriter:
     ----------
     path : str or Path
         File to create (truncated if it exists).
-    compression : {"lz4", ""}
-        Chunk compression (LZ4 frame, or none).
+    compression : {"lz4", "zstd", ""}
+        Chunk compression (LZ4 frame, zstd frame at :data:`ZSTD_LEVEL`, or none).
     profile : str
         Header profile (``"ros2"`` for CDR messages with ros2msg schemas).
     library : str
@@ -206,6 +211,9 @@ class McapWriter:
         if compression == "lz4":
             import lz4.frame
             self._compress = lz4.frame.compress
+        elif compression == "zstd":
+            import zstandard
+            self._compress = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
         self.path = Path(path)
         self.compression = compression
         self.chunk_crc = chunk_crc
@@ -224,6 +232,8 @@ class McapWriter:
         self.closed = False
         self._jobs: queue.Queue | None = None
         self._error: BaseException | None = None
+        #: CPU seconds of the writer thread (set when it ends, at close; 0 without a thread)
+        self.worker_cpu_s = 0.0
         if background:
             self._jobs = queue.Queue(maxsize=1)
             self._thread = threading.Thread(target=self._worker, name=f"mcap-writer {self.path.name}", daemon=True)
@@ -237,6 +247,7 @@ class McapWriter:
             job = self._jobs.get()
             try:
                 if job is None:
+                    self.worker_cpu_s = time.thread_time()
                     return
                 if self._error is None:
                     fn, args = job
@@ -390,7 +401,7 @@ class McapWriter:
 
     def _write_records_chunk(self, records, index, flush=False) -> None:
         crc = zlib.crc32(records) if self.chunk_crc else 0
-        data = self._compress(records) if self.compression == "lz4" else records
+        data = self._compress(records) if self.compression else records
         self.copy_chunk(data, self.compression, len(records), crc, index)
         if flush:
             self._f.flush()
