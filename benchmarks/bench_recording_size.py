@@ -140,8 +140,9 @@ def _index_bytes(n_per_channel: dict[int, int], n_chunks: int, merge: int) -> in
     return 16 * msgs + 15 * len(per_tick) * -(-n_chunks // merge) + 15 * (len(n_per_channel) - len(per_tick))
 
 
-def _session(seconds: float, record: str | None, tmp: Path):
-    """(result, wall s, CPU s, writer-thread CPU s, path) of one default session."""
+def _session(seconds: float, record: str | None, tmp: Path, indexes: bool | None = None):
+    """(result, wall s, CPU s, writer-thread CPU s, path) of one default session; ``record`` None:
+    unrecorded, else the compression (``indexes``: message indexes, None the default)."""
     from kafsim.orchestrator.recording import session as rsession
     from kafsim.orchestrator.scenario import load_scenario
     from kafsim.sessions import run_session
@@ -153,7 +154,9 @@ def _session(seconds: float, record: str | None, tmp: Path):
         old = rsession.DEFAULT_COMPRESSION
         rsession.DEFAULT_COMPRESSION = record
         try:
-            rec, path = open_recorder(tmp / f"s_{record or 'none'}.mcap", sc)
+            rec, path = open_recorder(tmp / f"s_{record or 'none'}_{indexes}.mcap", sc)
+            if indexes is not None:
+                rec._w.message_indexes = indexes
         finally:
             rsession.DEFAULT_COMPRESSION = old
     w0, c0 = time.perf_counter(), time.process_time()
@@ -169,17 +172,24 @@ def _session(seconds: float, record: str | None, tmp: Path):
 def _peak_rss_mb(seconds: float, tmp: Path) -> tuple[float, float]:
     """Peak RSS (MB) and wall time of ``kafsim run --duration seconds`` in a child process."""
     out = tmp / f"rss_{seconds:g}.mcap"
-    cmd = [sys.executable, "-m", "kafsim.cli", "run", "paper-sim", "--duration", f"{seconds:g}",
+    hwm = tmp / "hwm.txt"
+    # the child's own high-water mark (VmHWM of its address space): the rusage of a forked child
+    # counts the parent's memory at the fork
+    code = ("import atexit, sys\n"
+            "def hwm():\n"
+            "    line = [l for l in open('/proc/self/status') if l.startswith('VmHWM')][0]\n"
+            f"    open({str(hwm)!r}, 'w').write(line.split()[1])\n"
+            "atexit.register(hwm)\n"
+            "from kafsim.cli import main\n"
+            "sys.exit(main(sys.argv[1:]))\n")
+    cmd = [sys.executable, "-c", code, "run", "paper-sim", "--duration", f"{seconds:g}",
            "--record", str(out), "--quiet"]
     w0 = time.perf_counter()
-    proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
-    _, status, usage = os.wait4(proc.pid, 0)
-    proc.returncode = os.waitstatus_to_exitcode(status)
-    err = proc.stderr.read().decode()
+    proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if proc.returncode:
-        raise RuntimeError(f"{' '.join(cmd)} exited {proc.returncode}: {err[-2000:]}")
+        raise RuntimeError(f"{' '.join(cmd[3:])} exited {proc.returncode}: {proc.stderr[-2000:]}")
     out.unlink(missing_ok=True)
-    return usage.ru_maxrss / 1024, time.perf_counter() - w0
+    return int(hwm.read_text()) / 1024, time.perf_counter() - w0
 
 
 def main(argv=None) -> int:
@@ -203,26 +213,38 @@ def main(argv=None) -> int:
         tmp = Path(tmpd)
         # ---------------------------------------------------------------- cost
         _session(min(s, 2.0), None, tmp)                   # warm-up: builds, caches
-        runs = {"unrecorded": _session(s, None, tmp), default or "none": _session(s, default, tmp)}
+        dflt = f"{default or 'none'}, {'with' if rsession.DEFAULT_MESSAGE_INDEXES else 'no'} message indexes"
+        runs = {"unrecorded": _session(s, None, tmp), dflt: _session(s, default, tmp)}
         for comp in COMPRESSIONS:
-            if (comp or "none") not in runs:
-                runs[comp or "none"] = _session(s, comp, tmp)
+            for indexes in (True, False):
+                name = f"{comp or 'none'}, {'with' if indexes else 'no'} message indexes"
+                if name not in runs:
+                    runs[name] = _session(s, comp, tmp, indexes)
         base = runs["unrecorded"]
         steps = base[0].steps
         say(f"Cost: {s:g} s default session ({steps} ticks), C step kernel; wall time is NOT meaningful on a loaded "
             f"machine, CPU time is (process CPU, all threads).")
         say("")
         say("| run | wall s / sim s | CPU s / sim s | writer thread CPU s / sim s | rest CPU s / sim s | "
-            "CPU vs unrecorded |")
-        say("|---|---|---|---|---|---|")
-        for name, (_, wall, cpu, worker, _) in runs.items():
-            label = name if name == "unrecorded" else f"recorded, {name}" + (" (default)" if name == (default or "none") else "")
+            "CPU vs unrecorded | MB / min | read_recording CPU s / sim s |")
+        say("|---|---|---|---|---|---|---|---|")
+        from kafsim.orchestrator.recording.reader import read_recording
+        for name, (_, wall, cpu, worker, fpath) in runs.items():
+            label = name if name == "unrecorded" else f"recorded, {name}" + (" (default)" if name == dflt else "")
+            size = read = "-"
+            if fpath is not None:
+                size = f"{fpath.stat().st_size / 1e6 / (s / 60):.2f}"
+                c0 = time.process_time()
+                r = read_recording(fpath)
+                for topic in ("/joint_states/measured", "/joint_states/reference"):
+                    r.joint_states(topic)
+                read = f"{(time.process_time() - c0) / s:.4f}"
             say(f"| {label} | {wall / s:.4f} | {cpu / s:.4f} | {worker / s:.4f} | {(cpu - worker) / s:.4f} | "
-                f"{100 * (cpu / base[2] - 1):+.0f} % |")
+                f"{100 * (cpu / base[2] - 1):+.0f} % | {size} | {read} |")
         say("")
 
         # ---------------------------------------------------------------- size
-        path = runs[default or "none"][4]
+        path = runs[dflt][4]
         parts = file_parts(path)
         n_ticks = steps
         topics = parts["topics"]

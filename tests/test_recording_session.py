@@ -482,7 +482,7 @@ def test_recording_metadata_names_the_fmus_the_session_ran(tmp_path):
 # write_chunk (or, with the writer thread, drain()) returns; without it 0 bytes of a small chunk
 # reached the OS instead of 1969 and the crash bound silently rested on luck.
 @pytest.mark.parametrize("background", [False, True])
-@pytest.mark.parametrize("compression", ["lz4", ""])
+@pytest.mark.parametrize("compression", ["lz4", "zstd", ""])
 @pytest.mark.parametrize("rows", [1, 20, 400])
 def test_a_chunk_written_with_flush_reaches_the_os_while_the_writer_is_open(tmp_path, background,
                                                                             compression, rows):
@@ -531,8 +531,12 @@ def _parse_mcap_by_the_spec(data: bytes):
             comp = body[32:32 + clen].decode()
             (rlen,) = struct.unpack_from("<Q", body, 32 + clen)
             records = body[40 + clen:40 + clen + rlen]
-            records = lz4.frame.decompress(records) if comp == "lz4" else records
-            assert comp in ("lz4", "") and len(records) == usize
+            if comp == "lz4":
+                records = lz4.frame.decompress(records)
+            elif comp == "zstd":
+                import zstandard
+                records = zstandard.ZstdDecompressor().decompress(records, max_output_size=usize)
+            assert comp in ("lz4", "zstd", "") and len(records) == usize
             chunks.append((records, []))
         elif op == 0x07:                               # MessageIndex (after its chunk)
             ch, nb = struct.unpack_from("<HI", body, 0)
@@ -581,3 +585,46 @@ def test_every_message_index_offset_of_a_recovered_unchunked_file_points_at_its_
                     assert records[off:off + 9 + length] == sent[(ch, log_t)]
                     seen.add((ch, log_t))
     assert seen == set(sent)
+
+
+# issue 26: the default compression is zstd (15 % smaller than LZ4); message indexes stay (Foxglove's
+# indexed reader needs them) but a file without them (``message_indexes=False``) is still read by
+# every reader and recovered
+def test_a_default_recording_has_zstd_chunks_with_message_indexes(session):
+    from kafsim.orchestrator.recording.session import DEFAULT_COMPRESSION
+    scan = scan_mcap(session[0])
+    assert DEFAULT_COMPRESSION == "zstd"
+    assert scan.chunks and {c.compression for c in scan.chunks} == {"zstd"}
+    chunks = _parse_mcap_by_the_spec(session[0].read_bytes())
+    assert all(len(indexes) >= 10 for _, indexes in chunks)      # one per tick topic at least
+
+
+@pytest.mark.parametrize("compression", ["zstd", "lz4"])
+def test_a_recording_without_message_indexes_reads_the_same_everywhere(tmp_path, session, compression):
+    mcap_reader = pytest.importorskip("mcap.reader")
+    ros2 = pytest.importorskip("mcap_ros2.decoder")
+    path = tmp_path / "noindex.mcap"
+    t_ns, rows = record_session(path, N, compression=compression, message_indexes=False)
+    chunks = _parse_mcap_by_the_spec(path.read_bytes())
+    assert chunks and all(indexes == [] for _, indexes in chunks)
+    indexed = tmp_path / "indexed.mcap"
+    record_session(indexed, N, compression=compression)
+    ours, ref = read_recording(path), read_recording(session[0])
+    # what is left out: 16 bytes a message (a MessageIndex pair), and more
+    assert path.stat().st_size < indexed.stat().st_size - 16 * ref.message_count
+    assert ours.message_count == ref.message_count
+    for topic in ("/joint_states/measured", "/joint_states/reference"):
+        a, b = ours.joint_states(topic), ref.joint_states(topic)
+        assert np.array_equal(a.t_ns, b.t_ns) and a.position.tobytes() == b.position.tobytes()
+    assert [e.text for e in ours.events()] == [e.text for e in ref.events()]
+    with open(path, "rb") as f:
+        reader = mcap_reader.make_reader(f, decoder_factories=[ros2.DecoderFactory()])
+        got = [(c.topic, m.log_time, d) for _, c, m, d in reader.iter_decoded_messages(log_time_order=False)]
+    enc = [d for topic, _, d in got if topic == "/sensors/encoder_counts"]
+    assert len(got) == ref.message_count and len(enc) == N
+    assert np.array([d.data for d in enc]).tobytes() == np.ascontiguousarray(rows[:, C["encoder_count_theta"]:
+                                                                                  C["encoder_count_theta"] + 4]).tobytes()
+    cut = tmp_path / "cut.mcap"
+    cut.write_bytes(path.read_bytes()[: path.stat().st_size // 2])
+    rep = recover_file(cut, tmp_path / "rec.mcap")
+    assert rep.chunks > 0 and rep.message_counts["/joint_states/measured"] > N // 4

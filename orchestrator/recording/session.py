@@ -53,7 +53,8 @@ from kafsim.orchestrator.recording.writer import MESSAGE_OVERHEAD, IndexPairs, M
 
 __all__ = ["SessionRecorder", "RECORD_COLUMNS", "TOPICS", "JOINT_NAMES", "MOTOR_NAMES",
            "TF_PERIOD_NS", "LOG_NAME", "METADATA_NAME", "CRASH_LOSS_BOUND_NS", "MAX_HANDOVER_NS",
-           "FLUSH_INTERVAL_NS", "DEFAULT_COMPRESSION"]
+           "FLUSH_INTERVAL_NS", "DEFAULT_COMPRESSION",
+           "DEFAULT_MESSAGE_INDEXES"]
 
 #: joint names of the JointState messages, in q order
 JOINT_NAMES = ["theta", "phi", "alpha", "psi"]
@@ -86,8 +87,13 @@ MAX_HANDOVER_NS = 50_000_000
 #: over (``record_block``) or the rows held (``record``) stay within the crash bound
 FLUSH_INTERVAL_NS = CRASH_LOSS_BOUND_NS - MAX_HANDOVER_NS
 
-#: chunk compression of a recording when the caller names none (docs/recording.md, "File layout")
-DEFAULT_COMPRESSION = "lz4"
+#: chunk compression of a recording when the caller names none: zstd, 15 % smaller files than LZ4
+#: for 0.0003 s more writer-thread CPU a simulated second (issue 26; docs/recording.md, "File
+#: layout"; benchmarks/bench_recording_size.py). Files with LZ4 chunks are read as before.
+DEFAULT_COMPRESSION = "zstd"
+#: whether a recording has message indexes when the caller does not say: they are 34 % of a file,
+#: but Foxglove's indexed reader finds a chunk's messages through them only (docs/recording.md)
+DEFAULT_MESSAGE_INDEXES = True
 
 #: /tf is published every 20 ms of simulated time (50 Hz)
 TF_PERIOD_NS = 20_000_000
@@ -185,6 +191,8 @@ class SessionRecorder:
         breaks the crash bound.
     compression : {"lz4", "zstd", ""}, optional
         Chunk compression (default :data:`DEFAULT_COMPRESSION`).
+    message_indexes : bool, optional
+        Write MCAP message indexes (default :data:`DEFAULT_MESSAGE_INDEXES`).
     background : bool
         Encode and write chunks on a writer thread (default); False: in the caller's thread.
 
@@ -197,7 +205,8 @@ class SessionRecorder:
     def __init__(self, path: str | Path, *, scenario_name: str, tick_ns: int, z_B: float,
                  metadata: dict[str, str], scenario_text: str | None = None,
                  scenario_filename: str | None = None, flush_interval_ns: int | None = None,
-                 compression: str | None = None, background: bool = True):
+                 compression: str | None = None, background: bool = True,
+                 message_indexes: bool | None = None):
         if int(tick_ns) != tick_ns or tick_ns <= 0:
             raise ValueError(f"tick_ns = {tick_ns!r}: a whole number of ns > 0")
         if flush_interval_ns is None:
@@ -211,8 +220,11 @@ class SessionRecorder:
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if compression is None:
             compression = DEFAULT_COMPRESSION
+        if message_indexes is None:
+            message_indexes = DEFAULT_MESSAGE_INDEXES
         self._w = w = McapWriter(self.path, compression=compression, profile="ros2",
-                                 library="kafsim recorder", background=background)
+                                 library="kafsim recorder", background=background,
+                                 message_indexes=message_indexes)
         self.wall_clock_start = _iso_utc_now()
         meta = {"scenario_name": scenario_name, "tick_ns": str(self.tick_ns), "z_B_m": repr(self.z_B),
                 "wall_clock_start": self.wall_clock_start, "host": socket.gethostname(),

@@ -54,9 +54,10 @@ MAGIC = b"\x89MCAP0\r\n"
 #: chunk compressions this writer offers ("" = none); both codecs' bindings release the GIL while
 #: they compress, so the writer thread compresses while the step kernel runs
 COMPRESSIONS = ("lz4", "zstd", "")
-#: zstd level of ``compression="zstd"`` (docs/recording.md: level 3 is zstd's default; the size and
-#: CPU of levels 1, 3 and 9 are measured by benchmarks/bench_recording_size.py)
-ZSTD_LEVEL = 3
+#: zstd level of ``compression="zstd"``: level 1, the fastest; level 3 (zstd's default) makes a
+#: session's file 0.2 % smaller for 25 % more compression CPU, level 9 0.4 % for 7x the CPU
+#: (benchmarks/bench_recording_size.py; docs/recording.md)
+ZSTD_LEVEL = 1
 
 
 class Opcode:
@@ -202,10 +203,15 @@ class McapWriter:
         Store the CRC-32 of each chunk's uncompressed records (readers check it).
     background : bool
         Compress and write chunks on a writer thread (see the module docstring).
+    message_indexes : bool
+        Write a MessageIndex record per channel after each chunk (16 bytes a message). They are
+        optional in MCAP (a ChunkIndex with no message index offsets says that there are none);
+        readers then walk the chunk's records (docs/recording.md, "File layout").
     """
 
     def __init__(self, path: str | Path, *, compression: str = "lz4", profile: str = "ros2",
-                 library: str = "kafsim", chunk_crc: bool = True, background: bool = False):
+                 library: str = "kafsim", chunk_crc: bool = True, background: bool = False,
+                 message_indexes: bool = True):
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression = {compression!r}: one of {COMPRESSIONS}")
         if compression == "lz4":
@@ -217,6 +223,7 @@ class McapWriter:
         self.path = Path(path)
         self.compression = compression
         self.chunk_crc = chunk_crc
+        self.message_indexes = bool(message_indexes)
         self._f = open(self.path, "wb")
         self._pos = 0
         self._schemas: dict[int, bytes] = {}      # id -> record bytes (for the summary)
@@ -441,6 +448,8 @@ class McapWriter:
             idx_parts.append(body)
             idx_pos += 15 + nb
             self.message_counts[cid] = self.message_counts.get(cid, 0) + count
+        if not self.message_indexes:                    # optional in MCAP: an empty offsets map says so
+            idx_parts, idx_offsets = [], []
         idx = b"".join(idx_parts)
         self._write(idx)
         offs = b"".join(idx_offsets)
