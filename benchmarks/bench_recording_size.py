@@ -169,8 +169,9 @@ def _session(seconds: float, record: str | None, tmp: Path, indexes: bool | None
     return res, wall, cpu, worker, path
 
 
-def _peak_rss_mb(seconds: float, tmp: Path) -> tuple[float, float]:
-    """Peak RSS (MB) and wall time of ``kafsim run --duration seconds`` in a child process."""
+def _peak_rss_mb(seconds: float, tmp: Path, record: bool = True) -> tuple[float, float]:
+    """Peak RSS (MB) and wall time of ``kafsim run --duration seconds`` (recorded, with enough cycles
+    to last that long) in a child process."""
     out = tmp / f"rss_{seconds:g}.mcap"
     hwm = tmp / "hwm.txt"
     # the child's own high-water mark (VmHWM of its address space): the rusage of a forked child
@@ -182,8 +183,10 @@ def _peak_rss_mb(seconds: float, tmp: Path) -> tuple[float, float]:
             "atexit.register(hwm)\n"
             "from kafsim.cli import main\n"
             "sys.exit(main(sys.argv[1:]))\n")
+    cycles = int(seconds // 20) + 2              # a cpm cycle is 20 s: the session lasts the duration
     cmd = [sys.executable, "-c", code, "run", "paper-sim", "--duration", f"{seconds:g}",
-           "--record", str(out), "--quiet"]
+           "--set", f"controller.n_cycles={cycles}", "--quiet"]
+    cmd += ["--record", str(out)] if record else ["--no-record"]
     w0 = time.perf_counter()
     proc = subprocess.run(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
     if proc.returncode:
@@ -200,7 +203,7 @@ def main(argv=None) -> int:
     args = p.parse_args(argv)
     machine = machine_state()
     from kafsim.orchestrator.recording import session as rsession
-    from kafsim.orchestrator.recording.writer import COMPRESSIONS
+    from kafsim.orchestrator.recording.writer import COMPRESSIONS, ZSTD_LEVEL
     default = rsession.DEFAULT_COMPRESSION
     s = args.seconds
     lines: list[str] = []
@@ -281,7 +284,7 @@ def main(argv=None) -> int:
         # ---------------------------------------------------------------- levers
         say("Levers, exact (the same records; MB a minute of session; chunk compression CPU per simulated s):")
         say("")
-        say("| lever | file MB / min | vs today | compression CPU s / sim s |")
+        say("| lever | file MB / min | vs the recorded file | compression CPU s / sim s |")
         say("|---|---|---|---|")
 
         def row(label, chunk_bytes, index_bytes, cpu, n_ch=n_chunks):
@@ -293,11 +296,12 @@ def main(argv=None) -> int:
         for comp, level in (("lz4", None), ("zstd", 1), ("zstd", 3), ("zstd", 9), ("", None)):
             b, cpu = recompressed_size(chunks, comp, level)
             row(f"{comp or 'no compression'}{'' if level is None else f' level {level}'}", b, idx, cpu)
-        zb, zcpu = recompressed_size(chunks, "zstd", 3)
-        row("zstd 3, no message indexes", zb, 0, zcpu)
+        zl = ZSTD_LEVEL
+        zb, zcpu = recompressed_size(chunks, "zstd", zl)
+        row(f"zstd {zl}, no message indexes", zb, 0, zcpu)
         for merge in (2, 4):
-            b, cpu = recompressed_size(chunks, "zstd", 3, merge)
-            row(f"zstd 3, {merge} chunks merged ({merge * 50} ms a chunk: breaks the crash bound)", b,
+            b, cpu = recompressed_size(chunks, "zstd", zl, merge)
+            row(f"zstd {zl}, {merge} chunks merged ({merge * 50} ms a chunk: breaks the crash bound)", b,
                 _index_bytes(parts["count"], n_chunks, merge), cpu, -(-n_chunks // merge))
         # integer signals: Float64MultiArray of k values -> Int32MultiArray of k values, 4 bytes less a value
         ints = {c: parts["count"][c] for c, t in topics.items() if t in ("/sensors/encoder_counts", "/sensors/adc_codes")}
@@ -321,11 +325,13 @@ def main(argv=None) -> int:
         # ---------------------------------------------------------------- memory
         durations = [float(x) for x in args.rss.split(",") if x.strip()]
         if durations:
-            say("| `kafsim run --duration S` (recorded) | peak RSS MB | wall s |")
-            say("|---|---|---|")
+            say("| `kafsim run --duration S --set controller.n_cycles=S/20+2` | peak RSS MB, recorded | "
+                "peak RSS MB, `--no-record` | wall s, recorded |")
+            say("|---|---|---|---|")
             for d in durations:
                 rss, wall = _peak_rss_mb(d, tmp)
-                say(f"| {d:g} s | {rss:.0f} | {wall:.1f} |")
+                bare, _ = _peak_rss_mb(d, tmp, record=False)
+                say(f"| {d:g} s | {rss:.0f} | {bare:.0f} | {wall:.1f} |")
             say("")
         say(f"This process's peak RSS: {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024:.0f} MB.")
     if args.write_doc:

@@ -127,10 +127,20 @@ def test_fault_session_review_has_flags_trip_error_summary_and_properties(sessio
         assert names == [f"{j} reference", f"{j} measured"]
         assert np.allclose(ang[:, 1], np.degrees(meas.position[:, k]), rtol=0, atol=1e-12)
     for entity in ("/joints/psi/velocity", "/joints/psi/effort", "/motors/theta/duty", "/motors/alpha/voltage",
-                   "/motors/phi/current", "/motors/theta/torque", "/sensors/theta/encoder_count",
-                   "/sensors/alpha/adc_code", "/controller/phase_cycle"):
+                   "/motors/phi/current", "/motors/theta/torque"):
         t, v, names = _series(chunks, entity)
         assert len(t) == len(meas.t_ns) and names, entity
+    # step series (drawn StepAfter) hold their change points only (issue 26): held to every tick,
+    # they are the recorded values exactly, and they are fewer points than ticks
+    for entity, topic, col in (("/sensors/theta/encoder_count", "/sensors/encoder_counts", [0]),
+                               ("/sensors/alpha/adc_code", "/sensors/adc_codes", [2]),
+                               ("/controller/phase_cycle", "/controller/status", [1, 2])):
+        t, v, names = _series(chunks, entity)
+        t_all, data, _ = rec.float_arrays(topic)
+        held = v[np.searchsorted(t, t_all, side="right") - 1]
+        assert names and t[0] == t_all[0] and t[-1] == t_all[-1], entity
+        assert held.tobytes() == np.ascontiguousarray(data[:, col]).tobytes(), entity
+        assert len(t) < len(t_all) // 2, entity
     assert _series(chunks, "/motors/theta/torque")[2] == ["theta torque (plant)", "theta torque estimated (controller)"]
 
     # the trip and the fault are marked in every plot

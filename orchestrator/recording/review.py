@@ -398,9 +398,28 @@ class _Logger:
         if step:
             style["interpolation_mode"] = "StepAfter"
         self.rec.log(path, rr.SeriesLines(**style), static=True)
-        self.rec.send_columns(path, indexes=[_time_column(t_ns)],
-                              columns=rr.Scalars.columns(scalars=values if k > 1 else values.reshape(-1)))
+        t_send, v_send = (step_points(t_ns, values) if step else (t_ns, values))
+        self.rec.send_columns(path, indexes=[_time_column(t_send)],
+                              columns=rr.Scalars.columns(scalars=v_send if k > 1 else v_send.reshape(-1)))
         self.plot(key, title).add(path, t_ns, values)
+
+
+def step_points(t_ns, values):
+    """The points of a step series (drawn ``StepAfter``) that draw it: the first, every one whose
+    value differs from the one before it (in any column; NaN = NaN), and the last. A held value is
+    drawn from its first point to the next one, so the line is the same as with every tick, and
+    the .rrd holds a status word, a phase or an encoder count once per change instead of once a
+    tick (issue 26)."""
+    t_ns = np.asarray(t_ns)
+    v = np.asarray(values)
+    n = len(t_ns)
+    if n <= 2:
+        return t_ns, v
+    v2 = v.reshape(n, -1)
+    same = (v2[1:] == v2[:-1]) | (np.isnan(v2[1:]) & np.isnan(v2[:-1]))
+    keep = np.concatenate([[True], ~same.all(axis=1)])
+    keep[-1] = True
+    return t_ns[keep], v[keep]
 
 
 def _time_column(t_ns):
