@@ -107,10 +107,16 @@ class MemoryLog:
         return np.concatenate(self._t) if self._t else np.zeros(0, dtype=np.int64)
 
     def column(self, name: str) -> np.ndarray:
-        return self.data[:, RECORD_COLUMNS.index(name)]
+        return self.columns([name])[:, 0]
 
     def columns(self, names) -> np.ndarray:
-        return self.data[:, [RECORD_COLUMNS.index(n) for n in names]]
+        """(n, len(names)) array of the named columns. Gathered block by block when the whole
+        :attr:`data` has not been joined, so a session's summary never holds a second copy of
+        every row (issue 26: peak memory of long sessions)."""
+        idx = [RECORD_COLUMNS.index(n) for n in names]
+        if self._data is not None or len(self._blocks) <= 1:
+            return self.data[:, idx]
+        return np.concatenate([b[:, idx] for b in self._blocks])
 
 
 class SessionMonitor(Observer):
