@@ -157,6 +157,13 @@ def _session(seconds: float, record: str | None, tmp: Path, indexes: bool | None
             rec, path = open_recorder(tmp / f"s_{record or 'none'}_{indexes}.mcap", sc)
             if indexes is not None:
                 rec._w.message_indexes = indexes
+            inner, spent = rec.record_block, [0.0]
+
+            def timed_block(t_ns, rows):                 # wall time of the hand-over, on the kernel's thread
+                w = time.perf_counter()
+                inner(t_ns, rows)
+                spent[0] += time.perf_counter() - w
+            rec.record_block = timed_block
         finally:
             rsession.DEFAULT_COMPRESSION = old
     w0, c0 = time.perf_counter(), time.process_time()
@@ -166,6 +173,8 @@ def _session(seconds: float, record: str | None, tmp: Path, indexes: bool | None
     wall, cpu = time.perf_counter() - w0, time.process_time() - c0
     assert res.error is None, res.error
     worker = rec._w.worker_cpu_s if rec is not None else 0.0
+    _session.handover_wait_s = rec._w.handover_wait_s if rec is not None else 0.0
+    _session.record_block_s = spent[0] if rec is not None else 0.0
     return res, wall, cpu, worker, path
 
 
@@ -218,6 +227,7 @@ def main(argv=None) -> int:
         _session(min(s, 2.0), None, tmp)                   # warm-up: builds, caches
         dflt = f"{default or 'none'}, {'with' if rsession.DEFAULT_MESSAGE_INDEXES else 'no'} message indexes"
         runs = {"unrecorded": _session(s, None, tmp), dflt: _session(s, default, tmp)}
+        wait_default, block_default = _session.handover_wait_s, _session.record_block_s
         for comp in COMPRESSIONS:
             for indexes in (True, False):
                 name = f"{comp or 'none'}, {'with' if indexes else 'no'} message indexes"
@@ -244,6 +254,10 @@ def main(argv=None) -> int:
                 read = f"{(time.process_time() - c0) / s:.4f}"
             say(f"| {label} | {wall / s:.4f} | {cpu / s:.4f} | {worker / s:.4f} | {(cpu - worker) / s:.4f} | "
                 f"{100 * (cpu / base[2] - 1):+.0f} % | {size} | {read} |")
+        say("")
+        say(f"The kernel's thread spent {block_default / s * 1e3:.2f} ms a simulated second (wall) in "
+            f"`record_block`, of which {wait_default / s * 1e3:.2f} ms waiting for the chunk before to be written; "
+            "the rest is the copy, the hand-over and waiting for the interpreter lock.")
         say("")
 
         # ---------------------------------------------------------------- size
@@ -320,6 +334,18 @@ def main(argv=None) -> int:
         rw, rc = time.perf_counter() - w0, time.process_time() - c0
         say(f"Review: `kafsim view --rrd-only` of the recording writes {rrd.stat().st_size / 1e6:.1f} MB of .rrd "
             f"({rrd.stat().st_size / parts['file']:.2f}x the MCAP) in {rw:.2f} s wall, {rc:.2f} s CPU.")
+        from rerun.chunk import RrdReader
+        kinds: dict[str, int] = {}
+        for c in RrdReader(str(rrd)).stream().to_chunks():
+            rb = c.to_record_batch()
+            for name in rb.schema.names:
+                kind = name.split(":")[0]
+                kinds[kind] = kinds.get(kind, 0) + rb.column(name).nbytes
+        total = sum(kinds.values())
+        top = sorted(kinds.items(), key=lambda kv: -kv[1])[:4]
+        say("Its columns before the .rrd's own compression: " + ", ".join(
+            f"{k} {v / 1e6:.1f} MB ({100 * v / total:.0f} %)" for k, v in top) + f" of {total / 1e6:.1f} MB "
+            "(a row id of 16 bytes and a time of 8 bytes for every point of every entity).")
         say("")
 
         # ---------------------------------------------------------------- memory

@@ -241,6 +241,8 @@ class McapWriter:
         self._error: BaseException | None = None
         #: CPU seconds of the writer thread (set when it ends, at close; 0 without a thread)
         self.worker_cpu_s = 0.0
+        #: wall seconds the caller waited in :meth:`submit` for the job before (the writer behind)
+        self.handover_wait_s = 0.0
         if background:
             self._jobs = queue.Queue(maxsize=1)
             self._thread = threading.Thread(target=self._worker, name=f"mcap-writer {self.path.name}", daemon=True)
@@ -270,7 +272,9 @@ class McapWriter:
         if self._jobs is None or self._on_worker():
             fn(*args)
             return
+        w0 = time.perf_counter()
         self.drain()                    # the previous job is written; raises its error, if any
+        self.handover_wait_s += time.perf_counter() - w0
         self._jobs.put((fn, args))
 
     def _on_worker(self) -> bool:
