@@ -2,7 +2,7 @@
 
 1. :class:`kafsim.orchestrator.recording.session.SessionRecorder` (vectorised encoding on its
    writer thread, one chunk flushed to the OS per 50 ms: per ``record_block`` of 50 rows as a
-   session hands them over, or per 50 ms of ``record()`` calls) with LZ4 and without
+   session hands them over, or per 50 ms of ``record()`` calls) with zstd (the default), LZ4 and without
    compression: wall and CPU time for the whole session (the calls + ``close()``), rows/s,
    messages/s, MB written and the cost per row in microseconds. The CPU time counts both threads.
 2. The same messages written with the ``mcap`` package's own ``Writer`` and the hand-written CDR
@@ -121,7 +121,7 @@ def main(argv=None) -> int:
     n = args.rows
     with tempfile.TemporaryDirectory() as tmp:
         results = {}
-        for comp, block in (("lz4", 50), ("lz4", 1), ("", 50)):
+        for comp, block in (("zstd", 50), ("lz4", 50), ("lz4", 1), ("", 50)):
             best = min((bench_session(Path(tmp) / f"s{k}.mcap", t_ns, rows, comp, block) for k in range(3)),
                        key=lambda r: r["wall_s"])
             results[comp, block] = best
