@@ -28,6 +28,8 @@ COMMAND_MODULES = [
     "kafsim.cli.commands.export_controller",
     "kafsim.cli.commands.test",
     "kafsim.cli.commands.sweep",
+    "kafsim.cli.commands.identify",
+    "kafsim.cli.commands.tune",
 ]
 
 
