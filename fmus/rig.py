@@ -15,7 +15,8 @@ from xml.sax.saxutils import quoteattr
 
 from kafsim.native import CACHE_DIR
 
-__all__ = ["DEFAULT_OUT", "COMPONENTS", "CONNECTIONS", "OMS_NAMESPACE", "OSP_NAMESPACE", "specs", "build_all", "ssd_xml", "write_ssp"]
+__all__ = ["DEFAULT_OUT", "COMPONENTS", "CONNECTIONS", "OMS_NAMESPACE", "OSP_NAMESPACE", "RIG_NAMES", "specs", "build_all",
+           "build_rig", "ssd_xml", "write_ssp"]
 
 #: where ``kafsim build-fmus`` and every session put the FMUs unless told otherwise (``--out``)
 DEFAULT_OUT = CACHE_DIR / "fmus"
@@ -80,20 +81,30 @@ OMS_NAMESPACE = "https://raw.githubusercontent.com/OpenModelica/OMSimulator/mast
 OSP_NAMESPACE = "http://opensimulationplatform.com/SSP/OSPAnnotations"
 
 
-def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, step: float = 1e-3) -> str:
-    """The ``SystemStructure.ssd`` text of the rig (SSP 1.0; it validates against the standard's schema)."""
+#: the rig's SSP archives, by the FMI version of the FMUs they hold: (system name, description)
+RIG_NAMES = {2: ("KafRig", ""), 3: ("KafRig3", " (FMI 3.0 Co-Simulation FMUs)")}
+
+
+def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, step: float = 1e-3,
+            fmi_version: int = 2) -> str:
+    """The ``SystemStructure.ssd`` text of the rig (SSP 1.0; it validates against the standard's schema).
+    ``fmi_version`` 3: the same system named KafRig3, for the FMI 3.0 FMUs (SSP 1.0 types its connectors
+    Real/Integer/Boolean whatever the FMI version: FMI 3.0's Float64/Int32/Boolean here)."""
     from kafsim.fmus.fmu_builder import COPYRIGHT, GENERATOR, LICENSE
     all_specs = specs()
     parameters = parameters or {}
+    if fmi_version not in RIG_NAMES:
+        raise ValueError(f"fmi_version {fmi_version!r}: 2 or 3")
+    rig, what = RIG_NAMES[fmi_version]
     lines = ['<?xml version="1.0" encoding="UTF-8"?>',
              '<ssd:SystemStructureDescription xmlns:ssd="http://ssp-standard.org/SSP1/SystemStructureDescription"',
              '    xmlns:ssc="http://ssp-standard.org/SSP1/SystemStructureCommon"',
              '    xmlns:ssv="http://ssp-standard.org/SSP1/SystemStructureParameterValues"',
              f'    xmlns:oms="{OMS_NAMESPACE}" xmlns:osp="{OSP_NAMESPACE}"',
-             f'    version="1.0" name="KafRig" generationTool={quoteattr(GENERATOR)}',
+             f'    version="1.0" name="{rig}" generationTool={quoteattr(GENERATOR)}',
              f'    copyright={quoteattr(COPYRIGHT)} license={quoteattr(LICENSE)}>',
-             '  <ssd:System name="KafRig" description="4-DOF knee and ankle-foot rehabilitation robot, '
-             'closed loop at the firmware tick">',
+             f'  <ssd:System name="{rig}" description="4-DOF knee and ankle-foot rehabilitation robot, '
+             f'closed loop at the firmware tick{what}">',
              '    <ssd:Elements>']
     units: set[str] = set()
     for comp, mid in COMPONENTS.items():
@@ -138,7 +149,7 @@ def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, 
               "        <osp:Algorithm>", f'          <osp:FixedStepAlgorithm baseStepSize="{step!r}"/>',
               "        </osp:Algorithm>", "      </ssc:Annotation>", '      <ssc:Annotation type="org.openmodelica">',
               "        <oms:Annotations>",
-              '          <oms:SimulationInformation resultFile="KafRig_res.mat" loggingInterval="0.0" '
+              f'          <oms:SimulationInformation resultFile="{rig}_res.mat" loggingInterval="0.0" '
               'bufferSize="10" signalFilter="resultFile"/>',
               "        </oms:Annotations>", "      </ssc:Annotation>", "    </ssd:Annotations>",
               "  </ssd:DefaultExperiment>",
@@ -147,12 +158,13 @@ def ssd_xml(parameters: dict[str, dict] | None = None, stop_time: float = 60.0, 
 
 
 def write_ssp(fmus: dict[str, Path], path: Path, parameters: dict[str, dict] | None = None,
-              stop_time: float = 60.0) -> Path:
-    """Write the SSP 1.0 archive of the rig. ``parameters``: component -> {name: value} overriding
-    the FMUs' start values in the component's parameter set. Reproducible: the same FMUs and
-    parameters give the same bytes (fixed zip timestamps and order, mode 0644)."""
+              stop_time: float = 60.0, fmi_version: int = 2) -> Path:
+    """Write the SSP 1.0 archive of the rig. ``fmus``: model identifier -> FMU file (all of FMI version
+    ``fmi_version``). ``parameters``: component -> {name: value} overriding the FMUs' start values in the
+    component's parameter set. Reproducible: the same FMUs and parameters give the same bytes (fixed zip
+    timestamps and order, mode 0644)."""
     from kafsim.fmus.fmu_builder import write_reproducible_zip
-    entries = [("SystemStructure.ssd", ssd_xml(parameters, stop_time).encode())]
+    entries = [("SystemStructure.ssd", ssd_xml(parameters, stop_time, fmi_version=fmi_version).encode())]
     entries += [(f"resources/{mid}.fmu", Path(fmus[mid]).read_bytes()) for mid in COMPONENTS.values()]
     write_reproducible_zip(Path(path), entries)
     return Path(path)
@@ -163,11 +175,19 @@ def build_all(out_dir: Path | str | None = None) -> dict[str, Path]:
     from kafsim.fmus.fmu_builder import build_fmu
     out = Path(out_dir or DEFAULT_OUT)
     fmus = {mid: build_fmu(spec, out) for mid, spec in specs().items()}
-    ssp = out / "KafRig.ssp"
-    stamp = out / "KafRig.ssp.sha256"
-    key = hashlib.sha256("".join(_sha256(p) for p in fmus.values()).encode() + Path(__file__).read_bytes()).hexdigest()
+    return {**fmus, "KafRig": build_rig(fmus, out, fmi_version=2)}
+
+
+def build_rig(fmus: dict[str, Path], out_dir: Path, fmi_version: int = 2) -> Path:
+    """``<out_dir>/KafRig.ssp`` (``fmi_version`` 2) or ``KafRig3.ssp`` (3) of the built ``fmus``
+    (model identifier -> FMU of that FMI version); no-op when neither they nor this file changed."""
+    name = RIG_NAMES[fmi_version][0]
+    ssp = Path(out_dir) / f"{name}.ssp"
+    stamp = Path(out_dir) / f"{name}.ssp.sha256"
+    key = hashlib.sha256("".join(_sha256(fmus[mid]) for mid in COMPONENTS.values()).encode()
+                         + Path(__file__).read_bytes()).hexdigest()
     if not (ssp.exists() and stamp.exists() and stamp.read_text().strip() == key):
-        write_ssp(fmus, ssp)
+        write_ssp(fmus, ssp, fmi_version=fmi_version)
         stamp.write_text(key + "\n")
         stamp.chmod(0o644)
-    return {**fmus, "KafRig": ssp}
+    return ssp

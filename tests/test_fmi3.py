@@ -2,7 +2,9 @@
 
 The same variable tables and C code: fmpy validates and simulates them, a closed loop of the rig
 through them equals the loop through the FMI 2.0 FMUs bit for bit, the controller keeps its step
-contract, and the archives are reproducible.
+contract, and the archives are reproducible. KafRig3.ssp (the rig's SSP file of the FMI 3.0 FMUs)
+run by kafsim's own SSP runner (``load_ssp`` + ``FixedStepAlgorithm``, FMI 3.0 components as
+``Fmu3Slave``) equals KafRig.ssp run by it bit for bit; wrong types and missing variables are refused.
 """
 
 from __future__ import annotations
@@ -19,8 +21,10 @@ from fmpy.fmi2 import FMU2Slave
 from fmpy.fmi3 import FMU3Slave
 
 from kafsim.fmus.fmi3.builder import FMI3_TYPES, TIME_VR, build_all3, value_references3
+from kafsim.errors import InputError
 from kafsim.fmus.fmu_builder import build_fmu
-from kafsim.fmus.rig import COMPONENTS, CONNECTIONS, specs
+from kafsim.fmus.rig import COMPONENTS, CONNECTIONS, build_rig, specs
+from kafsim.orchestrator.slave import SlaveError
 
 pytestmark = pytest.mark.integration
 TICK = 1e-3
@@ -34,7 +38,8 @@ def fmi3(tmp_path_factory):
 @pytest.fixture(scope="module")
 def fmi2(tmp_path_factory):
     out = tmp_path_factory.mktemp("fmi2")
-    return {mid: build_fmu(spec, out, platforms=("linux64",)) for mid, spec in specs().items()}
+    fmus = {mid: build_fmu(spec, out, platforms=("linux64",)) for mid, spec in specs().items()}
+    return {**fmus, "KafRig": build_rig(fmus, out, fmi_version=2)}
 
 
 @pytest.mark.parametrize("mid", ["KafPlant", "KafController", "KafBoardIO"])
@@ -225,7 +230,10 @@ def test_fmu_state_round_trip_fmi3(fmi3):
 
 def test_fmi3_archives_are_reproducible(fmi3, tmp_path):
     again = build_all3(tmp_path, platforms=("linux64",))
-    for mid, path in fmi3.items():
+    assert set(again) == set(fmi3) == {*COMPONENTS.values(), "KafRig3"}
+    assert again["KafRig3"].read_bytes() == fmi3["KafRig3"].read_bytes()
+    for mid in COMPONENTS.values():
+        path = fmi3[mid]
         assert again[mid].read_bytes() == path.read_bytes(), mid
         with zipfile.ZipFile(path) as z:
             names = z.namelist()
@@ -252,3 +260,124 @@ def test_fmusim_runs_fmi3_as_fmi2(fmi2, fmi3, mid, tmp_path):
         assert r.returncode == 0, r.stdout + r.stderr
         out.append(csv.read_bytes())
     assert out[0] == out[1] and out[0].count(b"\n") == 2002
+
+
+# --------------------------------------------------------- KafRig3.ssp in kafsim's SSP runner
+class _Trace:
+    """Every trace row of a run: per slave its outputs before and after the step and its inputs."""
+
+    def __init__(self):
+        from kafsim.orchestrator.execution import Observer
+        self.rows = []
+        outer = self
+
+        class Obs(Observer):
+            def steps_complete(self, t_ns, dt_ns, trace, execution):
+                outer.rows.append(np.array(trace))
+        self.observer = Obs()
+
+
+def _run_ssp(path, workdir, order, ticks):
+    from kafsim.orchestrator.algorithm import FixedStepAlgorithm
+    from kafsim.orchestrator.execution import Execution
+    from kafsim.orchestrator.ssp import load_ssp
+    system, comps, _ = load_ssp(path, workdir)
+    alg = FixedStepAlgorithm(system, order, comps)
+    ex = Execution(alg, 1_000_000)
+    rec = _Trace()
+    ex.add_observer(rec.observer)
+    assert ex.run(ticks).error is None
+    return system, alg, np.concatenate(rec.rows)
+
+
+@pytest.mark.parametrize("order", ["jacobi", "firmware"])
+def test_kafsim_runs_kafrig3_ssp_equal_to_kafrig_ssp_bit_for_bit(fmi2, fmi3, tmp_path, order):
+    """docs/fmus.md, "KafRig3.ssp": kafsim's SSP runner makes the FMI 3.0 components Fmu3Slaves (stepped
+    in Python; the FMI 2.0 ones may take the C step kernel) and the two loops are the same, every output of
+    every FMU before and after every step and every input (so every connected variable), for 3 s."""
+    from kafsim.orchestrator.fmu3_slave import Fmu3Slave
+    from kafsim.orchestrator.fmu_slave import FmuSlave
+    ticks = 3000
+    s2, a2, t2 = _run_ssp(fmi2["KafRig"], tmp_path / "2", order, ticks)
+    s3, a3, t3 = _run_ssp(fmi3["KafRig3"], tmp_path / "3", order, ticks)
+    assert all(type(s) is FmuSlave for s in s2.slaves.values())
+    assert all(type(s) is Fmu3Slave for s in s3.slaves.values())
+    assert a3.kernel_steps == 0 and a3.slave_order == a2.slave_order == list(COMPONENTS)
+    assert (a3.output_names, a3.input_names) == (a2.output_names, a2.input_names)
+    connected = sorted({a2.trace_index(f"{a}.{av}", r) for a, av, _, _ in CONNECTIONS for r in ("before", "after")}
+                       | {a2.trace_index(f"{b}.{bv}", "input") for _, _, b, bv in CONNECTIONS})
+    assert len(connected) == 3 * len(CONNECTIONS) and t2.shape == t3.shape == (ticks, a2.width)
+    assert np.array_equal(t2[:, connected].view(np.uint64), t3[:, connected].view(np.uint64))
+    assert np.array_equal(t2.view(np.uint64), t3.view(np.uint64))
+    # a loop that does something: the controller drove the plant, and did not trip
+    phi = t3[:, a3.trace_index("plant.phi", "after")]
+    status = int(t3[-1, a3.trace_index("controller.status", "after")])
+    assert np.degrees(np.ptp(phi)) > 5.0 and status & 1 and not status & (1 << 3), status
+
+
+def _edited_ssp(src, dst, old, new):
+    """A copy of the SSP archive ``src`` with the first ``old`` of its SSD replaced by ``new``."""
+    with zipfile.ZipFile(src) as z:
+        entries = [(i.filename, z.read(i.filename)) for i in z.infolist()]
+    with zipfile.ZipFile(dst, "w") as z:
+        for name, data in entries:
+            if name == "SystemStructure.ssd":
+                assert old.encode() in data, old
+                data = data.replace(old.encode(), new.encode(), 1)
+            z.writestr(name, data)
+    return dst
+
+
+@pytest.mark.parametrize("case", ["connector-type", "missing-connector", "parameter-type", "missing-connection-end"])
+def test_ssp_runner_refuses_a_wrong_type_or_a_missing_variable(fmi3, tmp_path, case):
+    from kafsim.orchestrator.algorithm import FixedStepAlgorithm
+    from kafsim.orchestrator.ssp import load_ssp
+    old, new, words = {
+        "connector-type": ('<ssd:Connector name="duty_theta" kind="input"><ssc:Real unit="1"/>',
+                           '<ssd:Connector name="duty_theta" kind="input"><ssc:Integer/>',
+                           ("plant.duty_theta", "'Integer'", "Real, the type of the FMU's variable", "connector")),
+        "missing-connector": ('<ssd:Connector name="duty_theta" kind="input">',
+                              '<ssd:Connector name="duty_theat" kind="input">',
+                              ("plant.duty_theat", "a variable of component plant's FMU (connector)")),
+        "parameter-type": ('<ssv:Parameter name="subject"><ssv:Integer value="2"/>',
+                           '<ssv:Parameter name="subject"><ssv:Real value="2.0"/>',
+                           ("plant.subject", "'Real'", "Integer, the type of the FMU's variable", "parameter")),
+        "missing-connection-end": ('endElement="plant" endConnector="duty_theta"',
+                                   'endElement="plant" endConnector="duty_theat"',
+                                   ("plant.duty_theat", "plant has no variable 'duty_theat'")),
+    }[case]
+    bad = _edited_ssp(fmi3["KafRig3"], tmp_path / "bad.ssp", old, new)
+    with pytest.raises(InputError) as exc:
+        system, comps, _ = load_ssp(bad, tmp_path / "w")
+        FixedStepAlgorithm(system, "jacobi", comps)
+    for w in words:
+        assert w in str(exc.value), (w, str(exc.value))
+
+
+def test_fmu3_slave_errors_name_the_variable_and_carry_the_fmus_log(fmi2, fmi3):
+    from kafsim.orchestrator.fmu3_slave import Fmu3Slave
+    with pytest.raises(InputError, match=r"c\.fmu .*an FMI 3\.0 Co-Simulation FMU \(it is FMI 2\.0\)"):
+        Fmu3Slave("c", fmi2["KafController"])
+    s = Fmu3Slave("c", fmi3["KafController"])
+    assert {v.type for v in s.variables().values()} == {"Real", "Integer"} and "time" not in s.variables()
+    with pytest.raises(InputError, match=r"c\.check_tracking = 2\.5 .*a value of type Int32"):
+        s.setup(0, {"check_tracking": 2.5})       # not rounded to 2
+    s.terminate()
+    with pytest.raises(InputError, match=r"c\.kp_theta = -5\.0 .*kp_theta = -5 V/rad is not allowed"):
+        s.setup(0, {"kp_theta": -5.0})            # the FMU's own range check, with its message
+    s.terminate()
+    with pytest.raises(InputError, match=r"c\.nope .*a parameter of KafController\.fmu"):
+        s.setup(0, {"nope": 1})
+    s.terminate()
+    s.setup(0, {"check_tracking": 0})
+    try:
+        with pytest.raises(InputError, match=r"c\.pwm_thetaX .*a variable of KafController\.fmu"):
+            s.bind([], ["pwm_thetaX"])
+        s.bind([], ["pwm_theta", "ref_theta"])
+        s.step(0, 1_000_000)
+        assert s.get_outputs()[0] == _steps(fmi3["KafController"], 3, [(0.0, TICK)])[0][1][0]
+        with pytest.raises(SlaveError, match=r"c: fmi3DoStep at t = 0\.001000 s returned Error: .*"
+                                             r"communicationStepSize = 0\.0004 s is not allowed"):
+            s.step(1_000_000, 400_000)             # off the controller's tick
+    finally:
+        s.terminate()

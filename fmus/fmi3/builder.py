@@ -285,7 +285,10 @@ def default_out() -> Path:
 
 
 def build_all3(out_dir: Path | str | None = None, platforms: tuple[str, ...] | None = None) -> dict[str, Path]:
-    """Every FMU of the rig as FMI 3.0 into ``out_dir`` (no-op when nothing changed)."""
-    from kafsim.fmus.rig import specs
+    """Every FMU of the rig as FMI 3.0 into ``out_dir``, and ``KafRig3.ssp`` (the rig's SSP 1.0 file, written
+    by :func:`kafsim.fmus.rig.build_rig` as KafRig.ssp is, referencing these FMUs); no-op when nothing changed.
+    Returns model identifier -> FMU, and ``"KafRig3"`` -> the SSP."""
+    from kafsim.fmus.rig import build_rig, specs
     out = Path(out_dir or default_out())
-    return {mid: build_fmu3(spec, out, platforms) for mid, spec in specs().items()}
+    fmus = {mid: build_fmu3(spec, out, platforms) for mid, spec in specs().items()}
+    return {**fmus, "KafRig3": build_rig(fmus, out, fmi_version=3)}
