@@ -263,6 +263,27 @@ def test_fmusim_runs_fmi3_as_fmi2(fmi2, fmi3, mid, tmp_path):
 
 
 # --------------------------------------------------------- KafRig3.ssp in kafsim's SSP runner
+def test_kafrig3_ssd_is_kafrigs_with_the_fmi3_fmus(fmi2, fmi3):
+    """KafRig3.ssp is written by the code that writes KafRig.ssp (kafsim.fmus.rig.build_rig): the same
+    components, connectors, parameter sets and connections; its resources are the FMI 3.0 FMUs."""
+    ns = {"ssd": "http://ssp-standard.org/SSP1/SystemStructureDescription"}
+    roots = []
+    for path in (fmi2["KafRig"], fmi3["KafRig3"]):
+        with zipfile.ZipFile(path) as z:
+            roots.append(ET.fromstring(z.read("SystemStructure.ssd")))
+            versions = {ET.fromstring(zipfile.ZipFile(z.open(f"resources/{mid}.fmu")).read("modelDescription.xml"))
+                        .get("fmiVersion") for mid in COMPONENTS.values()}
+            assert versions == ({"2.0"} if path.name == "KafRig.ssp" else {"3.0"}), (path, versions)
+            if path.name == "KafRig3.ssp":
+                for mid in COMPONENTS.values():
+                    assert z.read(f"resources/{mid}.fmu") == fmi3[mid].read_bytes(), mid
+    for part in ("ssd:System/ssd:Elements", "ssd:System/ssd:Connections", "ssd:Units"):
+        a, b = (ET.tostring(r.find(part, ns)) for r in roots)
+        assert a == b, part
+    assert [r.get("name") for r in roots] == ["KafRig", "KafRig3"]
+    assert [r.find("ssd:System", ns).get("name") for r in roots] == ["KafRig", "KafRig3"]
+
+
 class _Trace:
     """Every trace row of a run: per slave its outputs before and after the step and its inputs."""
 

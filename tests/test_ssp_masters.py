@@ -3,6 +3,8 @@
 fmpy.ssp (starts every connection at 0 and ignores parameter bindings), libcosimpy (libcosim) and
 ecospy run the closed loop for 20 s without a safety trip and agree; the SSD validates against the
 SSP 1.0 schema and carries the units and the OMSimulator annotation (docs/fmus.md, "SSP").
+KafRig3.ssp (the FMI 3.0 FMUs, issue 27) passes the same schema checks; ecospy runs it equal to KafRig.ssp
+bit for bit, fmpy.ssp and libcosim refuse it with the answers docs/fmus.md quotes.
 """
 
 from __future__ import annotations
@@ -29,6 +31,18 @@ TRIPPED = 1 << 3
 @pytest.fixture(scope="module")
 def ssp():
     return build_all(DEFAULT_OUT)["KafRig"]
+
+
+@pytest.fixture(scope="module")
+def ssp3():
+    from kafsim.fmus.fmi3.builder import build_all3, default_out
+    return build_all3(default_out())["KafRig3"]
+
+
+@pytest.fixture(params=[2, 3], ids=["KafRig", "KafRig3"])
+def rig_ssp(request, ssp, ssp3):
+    """KafRig.ssp (FMI 2.0 FMUs) and KafRig3.ssp (FMI 3.0 FMUs): the same SSD writer, the same checks."""
+    return ssp if request.param == 2 else ssp3
 
 
 @pytest.fixture(scope="module")
@@ -97,7 +111,8 @@ def test_ecospy_runs_20_s_without_a_trip_and_agrees(ssp, libcosim):
     _agree(np.array(rows), libcosim[0], "ecospy vs libcosim")
 
 
-def test_ssd_is_standard_conforming_with_units_and_the_omsimulator_annotation(ssp):
+def test_ssd_is_standard_conforming_with_units_and_the_omsimulator_annotation(rig_ssp):
+    ssp = rig_ssp
     from fmpy.ssp.ssd import read_ssd
     read_ssd(str(ssp), validate=True)                        # the SSP 1.0 XML schema
     root = ET.fromstring(zipfile.ZipFile(ssp).read("SystemStructure.ssd"))
@@ -136,7 +151,8 @@ def test_libcosim_runs_the_ssp_with_no_step_size(ssp):
     assert "first_step_ns 1000000 t_ns 2000000000" in proc.stdout, proc.stdout
 
 
-def test_default_experiment_carries_the_osp_and_omsimulator_annotations(ssp):
+def test_default_experiment_carries_the_osp_and_omsimulator_annotations(rig_ssp):
+    ssp = rig_ssp
     from kafsim.fmus.rig import OSP_NAMESPACE
     from fmpy.ssp.ssd import read_ssd
     read_ssd(str(ssp), validate=True)                        # still the SSP 1.0 XML schema
@@ -184,3 +200,55 @@ def test_fmpy_loop_with_libcosims_time_arithmetic_is_bit_identical_to_libcosim(s
     # the steps really differ: h_k = t_(k+1) - t_k is 1e-3 give or take a unit of rounding of t_k
     h = np.array([((k + 1) * 1_000_000) / 1e9 - (k * 1_000_000) / 1e9 for k in range(int(stop * 1000))])
     assert (h != 1e-3).any() and np.abs(h - 1e-3).max() <= np.spacing(stop)
+
+
+def test_ecospy_runs_kafrig3_equal_to_kafrig_bit_for_bit(ssp, ssp3):
+    """docs/fmus.md, "KafRig3.ssp": ecospy (Vico's ecos, FMI 3.0 through fmi4c) runs the FMI 3.0 rig; every
+    plant angle, the phi duty and the controller's PWM and status equal the FMI 2.0 rig's at every tick, 3 s."""
+    try:
+        from ecospy import EcosSimulation
+    except (ImportError, OSError) as exc:   # its engine needs libtbb12 (Debian), installed by `make test`
+        pytest.skip(f"ecospy cannot load: {exc}")
+    reals = [f"plant::{j}" for j in ("theta", "phi", "alpha", "psi")] + ["board::duty_phi"]
+    ints = ["controller::pwm_theta", "controller::pwm_phi", "controller::status"]
+    out = []
+    for path in (ssp, ssp3):
+        sim = EcosSimulation(step_size=1e-3, ssp_path=str(path))
+        sim.init()
+        rows = []
+        for _ in range(3000):
+            sim.step(1)
+            rows.append([sim.get_real(n) for n in reals] + [float(sim.get_integer(n)) for n in ints])
+        sim.terminate()
+        out.append(np.array(rows))
+    a, b = out
+    assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
+    assert np.degrees(np.ptp(b[:, 1])) > 5.0 and int(b[-1, -1]) & 1 and not int(b[-1, -1]) & TRIPPED
+
+
+_LIBCOSIM_REFUSES = """
+import sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy._internal import get_last_error_message
+log_output_level(CosimLogLevel.ERROR)
+try:
+    CosimExecution.from_ssp_file(sys.argv[1], step_size=1_000_000)
+    print("made an execution")
+except AssertionError:
+    print("refused:", get_last_error_message())
+"""
+
+
+def test_fmpy_ssp_and_libcosim_cannot_run_kafrig3(ssp3):
+    """docs/fmus.md, "KafRig3.ssp": what the two masters answered (fmpy 0.3.32, libcosimpy 0.0.6); when one
+    of them starts running FMI 3.0 FMUs this fails, and the docs' table of masters is out of date."""
+    import subprocess
+    import sys
+    import fmpy.ssp.simulation as fs
+    with pytest.raises(Exception, match=r"Cannot find shared library .*binaries/linux64/Kaf\w+\.so"):
+        fs.simulate_ssp(str(ssp3), stop_time=0.01, step_size=1e-3)    # it makes FMI 2.0 slaves of every FMU
+    proc = subprocess.run([sys.executable, "-c", _LIBCOSIM_REFUSES, str(ssp3)], capture_output=True, text=True,
+                          timeout=600)
+    assert proc.returncode == 0, proc.stderr[-2000:]
+    assert "refused: Unsupported feature: Unsupported FMI version for FMU" in proc.stdout, proc.stdout
