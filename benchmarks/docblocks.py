@@ -85,6 +85,7 @@ class Block:
 #: compiles, the presets it names.
 _RESULTS = "python benchmarks/results_table.py --write-docs"
 _COSIM = "python benchmarks/bench_cosim.py --write-docs"
+_IDENTIFY = "python benchmarks/bench_identify.py --write-docs"
 #: the safety Monte Carlo's figures: the driver and the presets it sweeps
 _SAFETY_INPUTS = ("benchmarks/safety_mc.py", "scenarios/safety-tolerance.toml", "scenarios/safety-faults.toml")
 BLOCKS: tuple[Block, ...] = (
@@ -147,6 +148,12 @@ BLOCKS: tuple[Block, ...] = (
     # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
     Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
           ("benchmarks/ssp_agreement.py",)),
+    # issue 25: docs/identification.md (kafsim identify, kafsim tune); seeded, minutes each
+    Block("identify-recovery", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
+    Block("identify-words", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
+    Block("identify-speed", "docs/identification.md", _IDENTIFY, "measured", ("benchmarks/bench_identify.py",)),
+    Block("tune-paper-sim", "docs/identification.md", "python benchmarks/tune_paper_sim.py --write-docs", "pinned",
+          ("benchmarks/tune_paper_sim.py",)),
 )
 
 
