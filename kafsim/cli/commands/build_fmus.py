@@ -4,7 +4,8 @@ Each FMU holds binaries/linux64 and, when the mingw cross compiler is installed 
 gcc-mingw-w64-x86-64), binaries/win64; without it only linux64, with a warning line.
 
 ``--fmi-version 3`` builds the same FMUs as FMI 3.0 Co-Simulation FMUs (from the same variable
-tables and C code; default folder ``$KAFSIM_CACHE/fmus/fmi3``); FMI 2.0 is the default.
+tables and C code; default folder ``$KAFSIM_CACHE/fmus/fmi3``) and KafRig3.ssp, the rig of those;
+FMI 2.0 is the default.
 
 Rebuilding with unchanged sources is a no-op. See docs/fmus.md for the variables and for using
 the FMUs in other tools.
@@ -24,7 +25,7 @@ def register(sub):
                    "$KAFSIM_CACHE/fmus or ~/.cache/kafsim/fmus)")
     p.add_argument("--fmi-version", choices=("2", "3"), default="2",
                    help="FMI 2.0 (default: KafPlant, KafController, KafBoardIO and KafRig.ssp) or FMI 3.0 "
-                        "Co-Simulation (the three FMUs; docs/fmus.md)")
+                        "Co-Simulation (the three FMUs and KafRig3.ssp; docs/fmus.md)")
     p.set_defaults(func=run)
 
 
