@@ -402,3 +402,32 @@ def test_fmu3_slave_errors_name_the_variable_and_carry_the_fmus_log(fmi2, fmi3):
             s.step(1_000_000, 400_000)             # off the controller's tick
     finally:
         s.terminate()
+
+
+def _plant_run(cls, path, connected):
+    """The plant alone, theta driven at half duty, ``motor_connected_theta`` (a Boolean input) per tick."""
+    s = cls("plant", path)
+    s.setup(0, {"reduced_model": False})
+    outs = [n for n, v in s.variables().items() if v.causality == "output"]
+    s.bind(["duty_theta", "motor_connected_theta"], outs)
+    rows = []
+    try:
+        for k in range(300):
+            s.set_inputs([0.5, connected(k)])
+            s.step(k * 1_000_000, 1_000_000)
+            rows.append([float(x) for x in s.get_outputs()])
+    finally:
+        s.terminate()
+    return np.array(rows)
+
+
+def test_fmu3_slave_boolean_inputs_reach_the_fmu_as_through_fmi2(fmi2, fmi3):
+    """The rig connects no Boolean: the plant's motor_connected_theta, switched off for 100 ticks, through
+    Fmu3Slave (fmi3SetBoolean, C bool) gives FmuSlave's (fmi2SetBoolean) outputs bit for bit."""
+    from kafsim.orchestrator.fmu3_slave import Fmu3Slave
+    from kafsim.orchestrator.fmu_slave import FmuSlave
+    switched = lambda k: not 100 <= k < 200          # noqa: E731
+    a = _plant_run(FmuSlave, fmi2["KafPlant"], switched)
+    b = _plant_run(Fmu3Slave, fmi3["KafPlant"], switched)
+    assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
+    assert not np.array_equal(b, _plant_run(Fmu3Slave, fmi3["KafPlant"], lambda k: True))   # it did something
