@@ -71,6 +71,11 @@ class Fmu3Slave:
         self._tmp = None
         self.log: list[str] = []
 
+    @property
+    def unsupported(self) -> dict[str, str]:
+        """Variables of FMI 3.0 types this slave does not exchange: name -> FMI 3.0 type (not in :meth:`variables`)."""
+        return dict(self._other)
+
     # --------------------------------------------------------------- slave interface
     def variables(self) -> dict[str, VariableInfo]:
         return dict(self._vars)

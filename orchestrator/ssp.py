@@ -47,8 +47,12 @@ def open_fmu(name: str, fmu: str | Path):
     raise InputError(f"{name}.fmu", str(fmu), "an FMI 2.0 or 3.0 Co-Simulation FMU", f"fmiVersion {version!r}")
 
 
-def _check_type(comp: str, var: str, ssp_type: str, table: dict, what: str) -> None:
+def _check_type(comp: str, var: str, ssp_type: str, slave, table: dict, what: str) -> None:
     info = table.get(var)
+    other = getattr(slave, "unsupported", {}).get(var)
+    if info is None and other is not None:
+        raise InputError(f"{comp}.{var}", ssp_type, "a Float64, Int32 or Boolean variable",
+                         f"the FMU declares the {what} {other}, which kafsim's FMI 3.0 slave does not exchange")
     if info is None:
         raise InputError(f"{comp}.{var}", var, f"a variable of component {comp}'s FMU ({what})")
     if info.type != ssp_type:
@@ -78,13 +82,13 @@ def load_ssp(path: str | Path, workdir: str | Path | None = None) -> tuple[Syste
         table = slave.variables()
         for conn in comp.iterfind("ssd:Connectors/ssd:Connector", NS):
             for typ in conn:
-                _check_type(name, conn.get("name"), typ.tag.split("}")[1], table, "connector")
+                _check_type(name, conn.get("name"), typ.tag.split("}")[1], slave, table, "connector")
         params = {}
         for p in comp.iterfind("ssd:ParameterBindings/ssd:ParameterBinding/ssd:ParameterValues/"
                                "ssv:ParameterSet/ssv:Parameters/ssv:Parameter", NS):
             (val,) = list(p)
             kind = val.tag.split("}")[1]
-            _check_type(name, p.get("name"), kind, table, "parameter")
+            _check_type(name, p.get("name"), kind, slave, table, "parameter")
             raw = val.get("value")
             params[p.get("name")] = (float(raw) if kind == "Real" else raw == "true" if kind == "Boolean" else int(raw))
         system.add_slave(slave, params)

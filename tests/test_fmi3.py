@@ -431,3 +431,31 @@ def test_fmu3_slave_boolean_inputs_reach_the_fmu_as_through_fmi2(fmi2, fmi3):
     b = _plant_run(Fmu3Slave, fmi3["KafPlant"], switched)
     assert np.array_equal(a.view(np.uint64), b.view(np.uint64))
     assert not np.array_equal(b, _plant_run(Fmu3Slave, fmi3["KafPlant"], lambda k: True))   # it did something
+
+
+def test_a_variable_of_another_fmi3_type_is_refused_by_name(fmi3, tmp_path):
+    """FMI 3.0 types other than Float64, Int32 and Boolean (here an Int16 ADC code) are not exchanged: the
+    SSP loader and Fmu3Slave.bind name the variable and its type."""
+    from kafsim.orchestrator.fmu3_slave import Fmu3Slave
+    from kafsim.orchestrator.ssp import load_ssp
+    with zipfile.ZipFile(fmi3["KafController"]) as z:
+        entries = [(i.filename, z.read(i.filename)) for i in z.infolist()]
+    fmu = tmp_path / "KafController.fmu"
+    with zipfile.ZipFile(fmu, "w") as z:
+        for name, data in entries:
+            if name == "modelDescription.xml":
+                assert b'<Int32 name="adc_code_theta"' in data
+                data = data.replace(b'<Int32 name="adc_code_theta"', b'<Int16 name="adc_code_theta"')
+            z.writestr(name, data)
+    s = Fmu3Slave("controller", fmu)
+    assert s.unsupported == {"adc_code_theta": "Int16"} and "adc_code_theta" not in s.variables()
+    with pytest.raises(InputError, match=r"controller\.adc_code_theta .*declares it Int16"):
+        s.bind(["adc_code_theta"], [])
+    with zipfile.ZipFile(fmi3["KafRig3"]) as z:
+        entries = [(i.filename, z.read(i.filename)) for i in z.infolist()]
+    ssp = tmp_path / "KafRig3.ssp"
+    with zipfile.ZipFile(ssp, "w") as z:
+        for name, data in entries:
+            z.writestr(name, fmu.read_bytes() if name == "resources/KafController.fmu" else data)
+    with pytest.raises(InputError, match=r"controller\.adc_code_theta = 'Integer' .*declares the connector Int16"):
+        load_ssp(ssp, tmp_path / "w")
