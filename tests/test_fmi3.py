@@ -459,3 +459,19 @@ def test_a_variable_of_another_fmi3_type_is_refused_by_name(fmi3, tmp_path):
             z.writestr(name, fmu.read_bytes() if name == "resources/KafController.fmu" else data)
     with pytest.raises(InputError, match=r"controller\.adc_code_theta = 'Integer' .*declares the connector Int16"):
         load_ssp(ssp, tmp_path / "w")
+
+
+def test_cli_build_fmus_fmi3_writes_kafrig3_ssp():
+    """``kafsim build-fmus --fmi-version 3`` (the default folder, as a user runs it) lists KafRig3.ssp beside the
+    three FMI 3.0 FMUs, and the file is the rig of exactly those FMUs."""
+    from kafsim.fmus.fmi3.builder import default_out
+    from tests.cli_helpers import kafsim
+    proc = kafsim("build-fmus", "--fmi-version", "3", timeout=900)
+    assert proc.returncode == 0, proc.stderr
+    listed = dict(line.split(None, 1) for line in proc.stdout.splitlines() if line.strip())
+    assert set(listed) == {*COMPONENTS.values(), "KafRig3"}
+    ssp = default_out() / "KafRig3.ssp"
+    assert listed["KafRig3"].strip() == str(ssp)
+    with zipfile.ZipFile(ssp) as z:
+        for mid in COMPONENTS.values():
+            assert z.read(f"resources/{mid}.fmu") == (default_out() / f"{mid}.fmu").read_bytes(), mid
