@@ -230,9 +230,10 @@ def test_fmu_state_round_trip_fmi3(fmi3):
 
 def test_fmi3_archives_are_reproducible(fmi3, tmp_path):
     again = build_all3(tmp_path, platforms=("linux64",))
-    assert set(again) == set(fmi3) == {*COMPONENTS.values(), "KafRig3"}
+    # the rig's three FMUs, KafPatient (built and exchanged, not in the rig yet: docs/patient.md) and the rig
+    assert set(again) == set(fmi3) == {*COMPONENTS.values(), "KafPatient", "KafRig3"}
     assert again["KafRig3"].read_bytes() == fmi3["KafRig3"].read_bytes()
-    for mid in COMPONENTS.values():
+    for mid in [*COMPONENTS.values(), "KafPatient"]:
         path = fmi3[mid]
         assert again[mid].read_bytes() == path.read_bytes(), mid
         with zipfile.ZipFile(path) as z:
@@ -469,7 +470,7 @@ def test_cli_build_fmus_fmi3_writes_kafrig3_ssp():
     proc = kafsim("build-fmus", "--fmi-version", "3", timeout=900)
     assert proc.returncode == 0, proc.stderr
     listed = dict(line.split(None, 1) for line in proc.stdout.splitlines() if line.strip())
-    assert set(listed) == {*COMPONENTS.values(), "KafRig3"}
+    assert set(listed) == {*COMPONENTS.values(), "KafPatient", "KafRig3"}   # KafPatient: not in the rig yet
     ssp = default_out() / "KafRig3.ssp"
     assert listed["KafRig3"].strip() == str(ssp)
     with zipfile.ZipFile(ssp) as z:
