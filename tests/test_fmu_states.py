@@ -53,10 +53,10 @@ def _read(s, outs):
 
 
 def test_every_c_fmu_serializes_its_state(fmus):
-    assert sorted(_serializable(fmus)) == ["KafBoardIO", "KafController", "KafPlant"]
+    assert sorted(_serializable(fmus)) == ["KafBoardIO", "KafController", "KafPatient", "KafPlant"]
 
 
-@pytest.mark.parametrize("mid", ["KafPlant", "KafBoardIO", "KafController"])
+@pytest.mark.parametrize("mid", ["KafPlant", "KafBoardIO", "KafController", "KafPatient"])
 def test_a_serialized_state_with_any_byte_corrupted_is_refused(fmus, mid):
     s, log, outs = _slave(fmus[mid], mid)
     try:

@@ -111,12 +111,13 @@ def test_a_block_ends_at_the_step_a_watched_output_changes(fmus):
 
 
 def test_kernel_failure_is_the_same_slave_error_as_in_python(fmus):
-    """The controller rejects a step size other than its tick: first step, both paths, same words."""
+    """The controller rejects a step size that is not its tick or a whole multiple of it (1.5 ms for a
+    1 ms tick): first step, both paths, same words."""
     sc = load_scenario("paper-sim")
     errors = []
     for use in (False, True):
         system, order = build_system(sc, fmus["KafPlant"].parent)
-        ex = Execution(FixedStepAlgorithm(system, "firmware", order, use_kernel=use), 2_000_000)
+        ex = Execution(FixedStepAlgorithm(system, "firmware", order, use_kernel=use), 1_500_000)
         res = ex.run(10)
         assert isinstance(res.error, SlaveError) and res.steps == 0
         errors.append(str(res.error))
