@@ -42,8 +42,9 @@ STATUS: dict[str, int] = {
     "RUNNING": 1 << 0, "DWELL": 1 << 1, "FINISHED": 1 << 2, "TRIPPED": 1 << 3,
     "TRIP_ROBOT_ROM": 1 << 4, "TRIP_SESSION_ROM": 1 << 5, "TRIP_TRACKING": 1 << 6,
     "TRIP_ENCODER_JUMP": 1 << 7, "TRIP_ENCODER_STUCK": 1 << 8, "TRIP_PARAM": 1 << 9,
-    "TRIP_CALIBRATION": 1 << 10,
+    "TRIP_CALIBRATION": 1 << 10, "YIELDING": 1 << 11, "PATIENT_STOP": 1 << 12, "TORQUE_LIMIT": 1 << 13,
     **{f"JOINT_{j.upper()}": 1 << (16 + i) for i, j in enumerate(JOINTS)},
+    **{f"YIELD_{j.upper()}": 1 << (20 + i) for i, j in enumerate(MOTORS)},
 }
 #: values of the ``phase`` output
 PHASE: dict[str, int] = {"approach": 0, "ramp": 1, "dwell": 2, "finished": 3, "calibrate": 4}
@@ -65,7 +66,8 @@ class KafCtrlOutputs(ctypes.Structure):
                 ("angle", ctypes.c_double * NJ), ("torque_est", ctypes.c_double * NM),
                 ("status", ctypes.c_uint32), ("phase", ctypes.c_uint32), ("cycle", ctypes.c_int32),
                 ("voltage", ctypes.c_double * NM), ("current", ctypes.c_double * NM),
-                ("obs_residual", ctypes.c_double * NM)]
+                ("obs_residual", ctypes.c_double * NM), ("resistance", ctypes.c_double * NM),
+                ("yields", ctypes.c_int32)]
 
 
 class KafCtrlParamInfo(ctypes.Structure):
@@ -74,7 +76,7 @@ class KafCtrlParamInfo(ctypes.Structure):
                 ("min", ctypes.c_double), ("max", ctypes.c_double)]
 
 
-_ARRAY_OUTPUTS = ("pwm", "ref", "angle", "torque_est", "voltage", "current", "obs_residual")
+_ARRAY_OUTPUTS = ("pwm", "ref", "angle", "torque_est", "voltage", "current", "obs_residual", "resistance")
 
 
 class CoreParamError(InputError):
@@ -239,12 +241,13 @@ class ControllerCore:
 
         Keys: ``pwm`` (3 ints), ``ref``, ``angle`` (4 floats, rad), ``torque_est`` (3, N m),
         ``status``, ``phase``, ``cycle`` (ints) and the diagnostics ``voltage`` (V),
-        ``current`` (A) and ``obs_residual`` (rad), 3 floats each.
+        ``current`` (A), ``obs_residual`` (rad) and ``resistance`` (N m, the patient resistance
+        estimate), 3 floats each, and ``yields`` (int, the session's yields so far).
         """
         self._in.enc_counts[:] = enc_counts
         self._in.adc_codes[:] = adc_codes
         self._lib.kaf_ctrl_step(self._state, self._in_ref, self._out_ref)
         o = self._out
         d = {k: getattr(o, k)[:] for k in _ARRAY_OUTPUTS}
-        d["status"], d["phase"], d["cycle"] = o.status, o.phase, o.cycle
+        d["status"], d["phase"], d["cycle"], d["yields"] = o.status, o.phase, o.cycle, o.yields
         return d

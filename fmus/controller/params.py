@@ -301,6 +301,33 @@ _add("encoder_position_error", "double", "counts", _FW["encoder_position_error"]
      "slack of the check across several counts: the encoder's position error (edges this far from "
      "their nominal places)")
 
+_section("Patient interaction: yield and torque limit (issue 23; docs/controller.md: A CPM that yields to the patient)")
+_add("yield_enable", "int32", "-", 0, 0, 1,
+     "1 = cpm yields to the patient: a resistance estimate above yield_threshold_j for yield_time reverses "
+     "(or holds) the ramp; yield_max_per_cycle yields in one cycle stop the session softly. 0 (default) = "
+     "off: every session is bit-identical to one without the feature (enabling it by default waits for "
+     "issue 23's Monte Carlo)")
+_add("yield_action", "int32", "-", 0, 0, 1,
+     "what a yield does: 0 = reverse the ramp (the reference runs back along it for yield_back_time, at "
+     "most to the ramp's start), 1 = hold the reference for yield_back_time")
+_per_joint("yield_threshold_{j}", MOTORS, "double", "N m", {j: _FW[f"yield_threshold_{j}"] for j in MOTORS},
+           0.0, 10000.0, "resistance of {j} (joint torque beyond what the same phase of the previous cycles "
+           "needed) above which the yield timer runs; with yield_enable = 1 it must be at least what the "
+           "current sensor's tolerances can fake (noise, zero drift; tolerance model, docs/safety.md)")
+_add("yield_time", "double", "s", 0.2, 0.001, 10.0,
+     "how long the resistance must stay above the threshold (without a break) before the cpm yields")
+_add("yield_back_time", "double", "s", 1.0, 0.001, 60.0,
+     "duration of a yield: how long the reference runs back (yield_action 0) or holds (1)")
+_add("yield_max_per_cycle", "int32", "-", 3, 1, 1000,
+     "this many yields in one cycle end the session softly (PWM ramped down over yield_stop_time, "
+     "status PATIENT_STOP, never a fault trip)")
+_add("yield_stop_time", "double", "s", 0.5, 0.001, 10.0,
+     "the soft stop ramps the PWM linearly from the PI's value to 0 over this time")
+_per_joint("torque_limit_{j}", MOTORS, "double", "N m", dict.fromkeys(MOTORS, 0.0), 0.0, 10000.0,
+           "patient torque limit of {j}: the measured current is kept at or below torque_limit_{j}*(1 - "
+           "current_gain_error_{j})/(kt_{j}*trans_ratio_{j}*model_kt_max) by a clamp on the voltage (the "
+           "documented margin: docs/controller.md); 0 (default) = no limit")
+
 PARAMS: tuple[Param, ...] = tuple(_P)
 BY_NAME: dict[str, Param] = {p.name: p for p in PARAMS}
 if len(BY_NAME) != len(PARAMS):  # pragma: no cover - guards the table itself

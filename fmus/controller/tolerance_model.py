@@ -249,6 +249,49 @@ def calibration_tolerance(motor: str) -> float:
     return sensor + adc + moving
 
 
+#: the nominal torque per ampere Kt*N of each motor at the joint (the controller core's defaults kt_j and
+#: trans_ratio_j, docs/model.md); the yield threshold is a joint torque
+TORQUE_PER_AMP = {"theta": 0.5 * 10.0, "phi": 3.0 * 7.5, "alpha": 6.0 * 1.0}
+#: the cpm timing the default yield thresholds are derived for (the core's defaults: ramp_time,
+#: dwell_time, yield_max_per_cycle, yield_back_time, current_filter_fc, tick_s, model_noise_sigmas)
+YIELD_DEFAULT_TIMING = {"ramp_time": 7.5, "dwell_time": 2.5, "yield_max_per_cycle": 3, "yield_back_time": 1.0,
+                        "current_filter_fc": 1.6, "tick_s": 0.001, "model_noise_sigmas": 6.0}
+
+
+def yield_template_age(ramp_time: float, dwell_time: float, yield_max_per_cycle: int,
+                       yield_back_time: float) -> float:
+    """The oldest a template bin may be when the resistance estimate compares with it (s): the core
+    compares only with bins recorded in the last two cycles, each cycle lengthened by at most
+    yield_max_per_cycle yields of 2*yield_back_time (a reversal and the way forward again)."""
+    return 2.0 * (2.0 * (ramp_time + dwell_time) + 2.0 * yield_max_per_cycle * yield_back_time)
+
+
+def yield_fake_resistance(motor: str, *, ramp_time: float, dwell_time: float, yield_max_per_cycle: int,
+                          yield_back_time: float, current_filter_fc: float, tick_s: float,
+                          model_noise_sigmas: float, torque_per_amp: float | None = None,
+                          noise_sd: float | None = None, drift: float | None = None) -> float:
+    """The resistance (N m) the current sensor's tolerances can fake for a passive leg: what the estimate
+    ``Kt*N*(i_f - template)`` can read when the true current repeats exactly from cycle to cycle.
+
+    - noise: the low-passed current ``i_f`` (first order, ``a = exp(-2 pi fc dt)``) has the standard deviation
+      ``sigma*sqrt((1 - a)/(1 + a))``; the template (a mean of ``i_f`` over a bin) at most that; the
+      difference ``model_noise_sigmas*sqrt(2)`` of it;
+    - the zero's drift over the template's age (:func:`yield_template_age`);
+    - the zero itself, the gain error and the Kt error do not fake: they change both terms alike (a zero
+      difference stays zero).
+
+    The core derives the same bound in ``kaf_ctrl_init`` and refuses a smaller ``yield_threshold_j``
+    when ``yield_enable`` = 1 (same formula: tests/test_controller_yield.py compares them).
+    """
+    sd = current_noise_sd(motor) if noise_sd is None else noise_sd
+    dr = current_drift(motor) if drift is None else drift
+    tpa = TORQUE_PER_AMP[motor] if torque_per_amp is None else torque_per_amp
+    a = math.exp(-2.0 * math.pi * current_filter_fc * tick_s)
+    noise = model_noise_sigmas * sd * math.sqrt(2.0 * (1.0 - a) / (1.0 + a))
+    age = yield_template_age(ramp_time, dwell_time, yield_max_per_cycle, yield_back_time)
+    return tpa * (noise + dr * age)
+
+
 def firmware_parameters() -> dict[str, float]:
     """The controller parameters derived from the tolerance model (defaults of controller_params)."""
     r_lo, r_hi = r_factor_range()
@@ -267,6 +310,11 @@ def firmware_parameters() -> dict[str, float]:
         p[f"current_noise_sd_{m}"] = current_noise_sd(m)
         p[f"current_drift_{m}"] = current_drift(m)
         p[f"cal_offset_tol_{m}"] = calibration_tolerance(m)
+        # the smallest yield threshold the default cpm timing allows (with the firmware's rounded noise
+        # and drift figures, as the core derives it), rounded up below
+        p[f"yield_threshold_{m}"] = yield_fake_resistance(
+            m, **YIELD_DEFAULT_TIMING, noise_sd=_round6(current_noise_sd(m), up=True),
+            drift=_round6(current_drift(m), up=True))
     # 6 significant digits, rounded outwards: a lower bound down, everything else up
     return {k: _round6(v, up=not k.endswith("_min")) for k, v in p.items()}
 

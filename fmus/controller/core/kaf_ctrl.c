@@ -71,6 +71,27 @@ static double kaf_expm1(double x)
     return x * e;
 }
 
+/* sqrt(x) for x >= 0 by Newton's iteration from above (issue 23: the yield bound, derived once at
+ * kaf_ctrl_init(); + - * / only, so the same bits everywhere): from y0 = max(1, x) >= sqrt(x) the
+ * iterates decrease monotonically to sqrt(x); stop when they no longer decrease. */
+static double kaf_sqrt(double x)
+{
+    double y, yn;
+    int i;
+    if (!(x > 0.0)) {
+        return 0.0;
+    }
+    y = x > 1.0 ? x : 1.0;
+    for (i = 0; i < 2100; ++i) {
+        yn = 0.5 * (y + x / y);
+        if (!(yn < y)) {
+            break;
+        }
+        y = yn;
+    }
+    return y;
+}
+
 /* cos(x) for |x| < 1e6: x = k pi/2 + r with |r| <= pi/4 (Cody-Waite: pi/2 in three parts, the
  * first two with 33 significant bits, so the products with k are exact), then the Taylor series
  * of cos r (to r^16) or sin r (to r^17) by the quadrant k mod 4. */
@@ -579,6 +600,26 @@ static int relation(const KafCtrlParams *p, MsgBuf *m, const char *a, double va,
     return 1;
 }
 
+/* The resistance (N m) the current sensor's tolerances can fake for motor j of a passive leg
+ * (docs/controller.md, "A CPM that yields to the patient"; tolerance_model.yield_fake_resistance(),
+ * the same formula): model_noise_sigmas*sqrt(2) standard deviations of the low-passed current's noise
+ * (first order, a = exp(-2 pi fc dt): sigma*sqrt((1 - a)/(1 + a))) plus the zero's drift over the
+ * template's oldest age, 2*(2*(ramp_time + dwell_time) + 2*yield_max_per_cycle*yield_back_time). */
+static double yield_fake_resistance(const KafCtrlParams *p, int j)
+{
+    const double kt[KAF_N_MOTORS] = {p->kt_theta, p->kt_phi, p->kt_alpha};
+    const double nr[KAF_N_MOTORS] = {p->trans_ratio_theta, p->trans_ratio_phi, p->trans_ratio_alpha};
+    const double sd[KAF_N_MOTORS] = {p->current_noise_sd_theta, p->current_noise_sd_phi,
+                                     p->current_noise_sd_alpha};
+    const double drift[KAF_N_MOTORS] = {p->current_drift_theta, p->current_drift_phi,
+                                        p->current_drift_alpha};
+    const double a = kaf_exp(-KAF_2PI * p->current_filter_fc * p->tick_s);
+    const double noise = p->model_noise_sigmas * sd[j] * kaf_sqrt(2.0 * (1.0 - a) / (1.0 + a));
+    const double age = 2.0 * (2.0 * (p->ramp_time + p->dwell_time) +
+                              2.0 * (double)p->yield_max_per_cycle * p->yield_back_time);
+    return kt[j] * nr[j] * (noise + drift[j] * age);
+}
+
 static int validate(KafController *c, MsgBuf *m)
 {
     const KafCtrlParams *p = &c->p;
@@ -657,6 +698,20 @@ static int validate(KafController *c, MsgBuf *m)
     if (p->cal_time > 0.0 &&
         relation(p, m, "cal_settle_time", p->cal_settle_time, 1, "cal_time", p->cal_time, " s", "")) {
         return 1;
+    }
+    /* the yield threshold must exceed what the current sensor's tolerances can fake */
+    if (p->yield_enable) {
+        static const char *const thr[KAF_N_MOTORS] = {"yield_threshold_theta", "yield_threshold_phi",
+                                                      "yield_threshold_alpha"};
+        const double th[KAF_N_MOTORS] = {p->yield_threshold_theta, p->yield_threshold_phi,
+                                         p->yield_threshold_alpha};
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            if (relation(p, m, NULL, yield_fake_resistance(p, j), 0, thr[j], th[j], " N m",
+                         " (the resistance the current sensor's noise and zero drift can fake over the "
+                         "template's age, docs/controller.md)")) {
+                return 1;
+            }
+        }
     }
     /* 3. the session's reference must lie within the robot ROM */
     return session_envelope(c, m);
@@ -920,6 +975,40 @@ static void derive(KafController *c)
     for (j = 0; j < KAF_N_JOINTS; ++j) {
         c->start_ref[j] = q[j];
     }
+    /* the reference time runs forward; the patient yield and torque limit (docs/controller.md) */
+    c->rt_step = 1;
+    c->ref_ramp = -1;
+    c->y_bin = -1;
+    c->y_cycle = -1;
+    for (j = 0; j < 2 * KAF_YIELD_BINS; ++j) {
+        c->y_stamp[j] = -1000;
+    }
+    c->y_ticks = (int64_t)floor(p->yield_time / p->tick_s + 0.5);
+    c->y_ticks = c->y_ticks < 1 ? 1 : c->y_ticks;
+    c->y_back_ticks = (int64_t)floor(p->yield_back_time / p->tick_s + 0.5);
+    c->y_back_ticks = c->y_back_ticks < 1 ? 1 : c->y_back_ticks;
+    c->y_stop_ticks = (int64_t)floor(p->yield_stop_time / p->tick_s + 0.5);
+    c->y_stop_ticks = c->y_stop_ticks < 1 ? 1 : c->y_stop_ticks;
+    c->y_stop_inv = 1.0 / (double)c->y_stop_ticks;
+    {
+        const double thr[KAF_N_MOTORS] = {p->yield_threshold_theta, p->yield_threshold_phi,
+                                          p->yield_threshold_alpha};
+        const double tl[KAF_N_MOTORS] = {p->torque_limit_theta, p->torque_limit_phi,
+                                         p->torque_limit_alpha};
+        const double ge[KAF_N_MOTORS] = {p->current_gain_error_theta, p->current_gain_error_phi,
+                                         p->current_gain_error_alpha};
+        const double r[KAF_N_MOTORS] = {p->r_theta, p->r_phi, p->r_alpha};
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            c->y_thr_i[j] = thr[j] / c->torque_per_amp[j];
+            c->y_fake[j] = yield_fake_resistance(p, j);
+            /* the measured current at which the true torque Kt N i_true reaches the limit at the
+             * worst corner: the largest Kt, the measured current reading low by the gain error */
+            c->tl_i[j] = tl[j] > 0.0 ? tl[j] * (1.0 - ge[j]) / (c->torque_per_amp[j] * p->model_kt_max)
+                                     : 0.0;
+            c->tl_r[j] = r[j] * p->model_r_min;
+            c->tl_v[j] = p->supply_voltage;
+        }
+    }
 }
 
 int kaf_ctrl_init(KafController *ctrl, const KafCtrlParams *params, char *msg, size_t n)
@@ -1000,13 +1089,17 @@ static void ref_cpm(KafController *c, double t2, double ref[KAF_N_JOINTS],
     }
     if (tau < p->ramp_time) {
         *phase = KAF_PHASE_RAMP;
-        lerp(a_prev, b_k, tau / p->ramp_time, ref);
+        c->ref_ramp = 0;
+        c->ref_f = tau / p->ramp_time;
+        lerp(a_prev, b_k, c->ref_f, ref);
     } else if (tau < p->ramp_time + p->dwell_time) {
         *phase = KAF_PHASE_DWELL;
         copy4(b_k, ref);
     } else if (tau < 2.0 * p->ramp_time + p->dwell_time) {
         *phase = KAF_PHASE_RAMP;
-        lerp(b_k, a_k, (tau - p->ramp_time - p->dwell_time) / p->ramp_time, ref);
+        c->ref_ramp = 1;
+        c->ref_f = (tau - p->ramp_time - p->dwell_time) / p->ramp_time;
+        lerp(b_k, a_k, c->ref_f, ref);
     } else {
         *phase = KAF_PHASE_DWELL;
         copy4(a_k, ref);
@@ -1040,6 +1133,7 @@ static void reference(KafController *c, double t, double ref[KAF_N_JOINTS],
 {
     const KafCtrlParams *p = &c->p;
     double t1;
+    c->ref_ramp = -1;   /* ref_cpm() sets it on a ramp */
     if (t < c->approach_time) {
         *phase = KAF_PHASE_APPROACH;
         *cycle = -1;
@@ -1290,6 +1384,162 @@ static double check_motor_model(KafController *c, const KafCtrlInputs *in, int j
 }
 
 /* ============================================================================================
+ * A CPM that yields to the patient (issue 23; docs/controller.md)
+ *
+ * Resistance estimate per actuated joint j, on the cpm ramps from the second cycle on:
+ *
+ *     r_j = d_j * Kt_j N_j * (i_f,j - template_j(phase))          (N m; |.| where d_j = 0)
+ *
+ * i_f the low-passed current of the torque estimate (sec. 5.1), d_j the ramp's direction of motion of
+ * joint j (+1, -1, 0), template_j the low-passed current the same phase of an earlier cycle needed:
+ * the passive leg's own torque, which cpm repeats (the motor model's torque Kt N i, learned). The
+ * template is KAF_YIELD_BINS bins per ramp of equal ramp fraction, each the mean i_f over the bin,
+ * interpolated linearly between the bins' centres. A bin is recorded only when the reference ran
+ * through all of it forwards, without a yield and with every r_j at or below its threshold (so a
+ * resisting patient is not learned as the leg); it is compared with only when recorded in this or
+ * the two previous cycles. The bound what the tolerances can fake is yield_fake_resistance().
+ *
+ * Yield: r_j > yield_threshold_j for yield_time without a break: the reference time runs back
+ * (yield_action 0, to the ramp's start at most, then holds) or holds (1) for yield_back_time, the
+ * status shows YIELDING and the joint, then the ramp goes on. The yield_max_per_cycle-th yield in a
+ * cycle is the soft stop: the reference holds, the PWM is ramped down to 0 over yield_stop_time,
+ * PATIENT_STOP is latched; it is no trip.
+ * ========================================================================================== */
+/* the template of motor j at bin position x = ref_f*KAF_YIELD_BINS of ramp `ramp`, linear between
+ * the centres of two usable bins (the nearest bin's value alone at the ramp's ends or next to an
+ * unusable bin); returns 0 when the bin itself is not usable */
+static int yield_template(const KafController *c, int32_t ramp, int32_t cycle, double x, int b,
+                          double out[KAF_N_MOTORS])
+{
+    const int base = ramp * KAF_YIELD_BINS;
+    int j, b0, b1;
+    double w = 0.0;
+    if (c->y_stamp[base + b] < cycle - 2) {
+        return 0;
+    }
+    b0 = x - 0.5 < (double)b ? b - 1 : b; /* the bins whose centres x lies between */
+    b1 = b0 + 1;
+    if (b0 < 0 || b1 >= KAF_YIELD_BINS || c->y_stamp[base + b0] < cycle - 2 ||
+        c->y_stamp[base + b1] < cycle - 2) {
+        b0 = b1 = b;
+    } else {
+        w = x - 0.5 - (double)b0;
+    }
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        const double t0 = c->y_tmpl[j][base + b0];
+        out[j] = t0 + w * (c->y_tmpl[j][base + b1] - t0);
+    }
+    return 1;
+}
+
+static void yield_tick(KafController *c, KafCtrlOutputs *out, uint32_t phase, int32_t cycle)
+{
+    const KafCtrlParams *p = &c->p;
+    const int fwd = c->y_mode == 0 && !c->y_stopped && c->trip == 0u;
+    int j, b = -1, k = 0, hit = -1;
+    double x = 0.0;
+    if (cycle != c->y_cycle) {
+        c->y_cycle = cycle;
+        c->y_count = 0;
+    }
+    if (phase == KAF_PHASE_RAMP && c->ref_ramp >= 0 && p->mode == KAF_MODE_CPM) {
+        x = c->ref_f * (double)KAF_YIELD_BINS;
+        k = (int)x;
+        k = k < 0 ? 0 : (k >= KAF_YIELD_BINS ? KAF_YIELD_BINS - 1 : k);
+        b = c->ref_ramp * KAF_YIELD_BINS + k;
+    }
+    if (b != c->y_bin) {
+        /* the bin left: record it if it was run through completely (left forwards, to the next
+         * bin of its ramp or out of the ramp's end) */
+        int done = c->y_bin >= 0 && c->y_acc_ok && c->y_acc_n > 0 && fwd &&
+                   (b == c->y_bin + 1 ||
+                    (b < 0 && c->y_bin % KAF_YIELD_BINS == KAF_YIELD_BINS - 1));
+        if (done) {
+            const double inv = 1.0 / (double)c->y_acc_n;
+            for (j = 0; j < KAF_N_MOTORS; ++j) {
+                c->y_tmpl[j][c->y_bin] = c->y_acc[j] * inv;
+            }
+            c->y_stamp[c->y_bin] = c->y_bin_cycle;
+        }
+        /* the bin entered: recorded if entered at its start, forwards */
+        c->y_acc_ok = b >= 0 && fwd && (b == c->y_bin + 1 || (k == 0 && c->y_bin < 0));
+        c->y_acc_n = 0;
+        c->y_bin_cycle = cycle;
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            c->y_acc[j] = 0.0;
+        }
+        if (b >= 0) {
+            const double *from = c->ref_ramp == 0 ? c->cpm_a_prev : c->cpm_b;
+            const double *to = c->ref_ramp == 0 ? c->cpm_b : c->cpm_a;
+            for (j = 0; j < KAF_N_MOTORS; ++j) {
+                c->ref_dir[j] = to[j] > from[j] ? 1 : (to[j] < from[j] ? -1 : 0);
+            }
+        }
+        c->y_bin = b;
+    }
+    if (c->y_mode != 0) {
+        /* a yield in progress: count it down, then the ramp goes on */
+        c->y_left -= 1;
+        if (c->y_left <= 0) {
+            c->y_mode = 0;
+            c->rt_step = 1;
+        }
+        c->y_acc_ok = 0;
+        return;
+    }
+    if (!fwd || b < 0) {
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            c->y_over[j] = 0;
+        }
+        return;
+    }
+    {
+        double tm[KAF_N_MOTORS];
+        if (yield_template(c, c->ref_ramp, cycle, x, k, tm)) {
+            for (j = 0; j < KAF_N_MOTORS; ++j) {
+                const double d = c->i_filt[j] - tm[j];
+                const double r = c->ref_dir[j] != 0 ? (double)c->ref_dir[j] * d : fabs(d);
+                out->resistance[j] = c->torque_per_amp[j] * r;
+                if (r > c->y_thr_i[j]) {
+                    c->y_over[j] += 1;
+                    c->y_acc_ok = 0;   /* the leg is not learned while someone resists */
+                    if (c->y_over[j] >= c->y_ticks && hit < 0) {
+                        hit = j;
+                    }
+                } else {
+                    c->y_over[j] = 0;
+                }
+            }
+        }
+    }
+    if (c->y_acc_ok) {
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            c->y_acc[j] += c->i_filt[j];
+        }
+        c->y_acc_n += 1;
+    }
+    if (hit >= 0) {
+        c->y_count += 1;
+        c->y_total += 1;
+        c->y_joint = KAF_ST_YIELD_JOINT(hit);
+        c->y_acc_ok = 0;
+        for (j = 0; j < KAF_N_MOTORS; ++j) {
+            c->y_over[j] = 0;
+        }
+        if (c->y_count >= p->yield_max_per_cycle) {
+            c->y_stopped = 1;      /* the soft stop: the reference holds, the PWM ramps down */
+            c->y_stop_n = 0;
+            c->rt_step = 0;
+        } else {
+            c->y_mode = p->yield_action == 0 ? 1 : 2;
+            c->y_left = c->y_back_ticks;
+            c->y_ramp = c->ref_ramp;
+            c->rt_step = c->y_mode == 1 ? -1 : 0;
+        }
+    }
+}
+
+/* ============================================================================================
  * The tick
  * ========================================================================================== */
 void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *out)
@@ -1299,7 +1549,7 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
     double dt, t;
     uint32_t phase = KAF_PHASE_APPROACH;
     int32_t cycle = -1;
-    int first, calibrating, cal_end, j;
+    int first, calibrating, cal_end, j, tl_hit = 0;
 
     if (c == NULL || in == NULL || out == NULL) {
         return;
@@ -1411,8 +1661,22 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
             out->ref[j] = out->angle[j];   /* nothing is driven: the reference is where the leg is */
         }
     } else {
-        t = (double)(c->tick - c->cal_ticks) * dt;
+        /* the reference time: the tick count since the calibration unless a yield held or
+         * reversed it (docs/controller.md) */
+        if (!first) {
+            c->rt += c->rt_step;
+        }
+        t = (double)c->rt * dt;
         reference(c, t, out->ref, &phase, &cycle);
+        if (c->y_mode == 1 &&
+            (phase != KAF_PHASE_RAMP || cycle != c->y_cycle || c->ref_ramp != c->y_ramp)) {
+            /* the reversal reached the ramp's start: rest there for the rest of the yield */
+            c->rt += 1;
+            c->rt_step = 0;
+            c->y_mode = 2;
+            t = (double)c->rt * dt;
+            reference(c, t, out->ref, &phase, &cycle);
+        }
     }
 
     /* ---- motor-model consistency (uses the PWM applied over the last tick) ---- */
@@ -1432,7 +1696,8 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
                 }
             }
         }
-        if (p->check_session_rom && !calibrating) {
+        /* the soft stop releases the leg on purpose: no session-ROM or tracking check then */
+        if (p->check_session_rom && !calibrating && !c->y_stopped) {
             const double margin[KAF_N_JOINTS] = {p->session_margin_theta, p->session_margin_phi,
                                                  p->session_margin_alpha, p->session_margin_psi};
             for (j = 0; j < KAF_N_JOINTS; ++j) {
@@ -1446,7 +1711,7 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
                 }
             }
         }
-        if (p->check_tracking && !calibrating) {
+        if (p->check_tracking && !calibrating && !c->y_stopped) {
             for (j = 0; j < KAF_N_MOTORS; ++j) {
                 if (fabs(out->ref[j] - out->angle[j]) > c->track_max[j]) {
                     trip |= KAF_ST_TRIP_TRACKING | KAF_ST_JOINT(j);
@@ -1473,21 +1738,52 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
         }
     }
 
+    /* ---- the patient's resistance and the yield (yield_enable; docs/controller.md) ---- */
+    if (p->yield_enable && !calibrating) {
+        yield_tick(c, out, phase, cycle);
+    }
+
     /* ---- three PI loops (sec. 4.2, Figure 10): volts from rad ---- */
     for (j = 0; j < KAF_N_MOTORS; ++j) {
         double u = 0.0;
         int32_t pwm = 0;
         if (c->trip == 0u && !calibrating) {
             const double vmax = p->supply_voltage;
+            double vsat = vmax;
             double e = out->ref[j] - out->angle[j];
             double u_pre = c->kp[j] * e + c->ki[j] * c->integ[j];
+            if (c->tl_i[j] > 0.0) {
+                /* patient torque limit: a clamp on the voltage that keeps the measured current in
+                 * the drive's direction at or below tl_i (one step of R_min*(excess) a tick down;
+                 * R_min*(room) up, to the supply at most) */
+                const double ia = c->u_prev[j] < 0.0 ? -out->current[j] : out->current[j];
+                double v;
+                if (ia > c->tl_i[j]) {
+                    v = fabs(c->u_prev[j]) - c->tl_r[j] * (ia - c->tl_i[j]);
+                    c->tl_v[j] = v > 0.0 ? v : 0.0;
+                } else {
+                    v = c->tl_v[j] + c->tl_r[j] * (c->tl_i[j] - ia);
+                    c->tl_v[j] = v < vmax ? v : vmax;
+                }
+                vsat = c->tl_v[j];
+            }
             /* anti-windup by conditional integration: skip the integration while the output
-             * is saturated in the direction of the error (forward-Euler integral) */
-            if (!((u_pre >= vmax && e > 0.0) || (u_pre <= -vmax && e < 0.0))) {
+             * is saturated in the direction of the error (forward-Euler integral); none during
+             * the soft stop */
+            if (!((u_pre >= vsat && e > 0.0) || (u_pre <= -vsat && e < 0.0)) && !c->y_stopped) {
                 c->integ[j] += e * dt;
             }
             u = c->kp[j] * e + c->ki[j] * c->integ[j];
-            u = u > vmax ? vmax : (u < -vmax ? -vmax : u);
+            if (vsat < vmax && (u > vsat || u < -vsat)) {
+                tl_hit = 1;
+            }
+            u = u > vsat ? vsat : (u < -vsat ? -vsat : u);
+            if (c->y_stopped) {
+                /* the soft stop: the PI's voltage scaled down linearly to 0 over yield_stop_time */
+                u = c->y_stop_n < c->y_stop_ticks
+                        ? u * ((double)(c->y_stop_ticks - c->y_stop_n) * c->y_stop_inv)
+                        : 0.0;
+            }
             {
                 double d = round(u / vmax * (double)p->pwm_max); /* half away from zero */
                 double pm = (double)p->pwm_max;
@@ -1497,14 +1793,28 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
         out->voltage[j] = u;
         out->pwm[j] = pwm;
         c->pwm_prev[j] = pwm;
+        c->u_prev[j] = u;
+    }
+    if (c->y_stopped) {
+        c->y_stop_n += 1;
     }
 
     /* ---- status ---- */
     out->phase = phase;
     out->cycle = cycle;
     out->status = c->trip;
-    if (c->trip == 0u && phase != KAF_PHASE_FINISHED) {
+    out->yields = c->y_total;
+    if (c->trip == 0u && phase != KAF_PHASE_FINISHED && !c->y_stopped) {
         out->status |= KAF_ST_RUNNING;
+    }
+    if (c->y_mode != 0) {
+        out->status |= KAF_ST_YIELDING | c->y_joint;
+    }
+    if (c->y_stopped) {
+        out->status |= KAF_ST_PATIENT_STOP | c->y_joint;
+    }
+    if (tl_hit) {
+        out->status |= KAF_ST_TORQUE_LIMIT;
     }
     if (phase == KAF_PHASE_DWELL) {
         out->status |= KAF_ST_DWELL;

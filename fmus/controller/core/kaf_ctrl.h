@@ -72,10 +72,18 @@ extern "C" {
  *                           sensor fault)
  * bit  9 TRIP_PARAM         kaf_ctrl_init() rejected the parameters
  * bit 10 TRIP_CALIBRATION   a current sensor's zero, measured at start-up, is implausible
- * bits 11-15 reserved (0)
+ * bit 11 YIELDING           the cpm yields to the patient: the reference runs back or holds
+ *                           (yield_enable; docs/controller.md, "A CPM that yields to the patient")
+ * bit 12 PATIENT_STOP       patient resistance: yield_max_per_cycle yields in one cycle stopped the
+ *                           session softly (PWM ramped down over yield_stop_time, then 0); latched
+ *                           until kaf_ctrl_init(); NOT a trip (TRIPPED stays clear)
+ * bit 13 TORQUE_LIMIT       the patient torque limit clamps a motor's voltage in this tick
+ * bits 14-15 reserved (0)
  * bit 16 JOINT_THETA, bit 17 JOINT_PHI, bit 18 JOINT_ALPHA, bit 19 JOINT_PSI:
  *        the joint(s) whose check tripped (KAF_ST_JOINT(j) = 1 << (16 + j))
- * bits 20-31 reserved (0)
+ * bit 20 YIELD_THETA, bit 21 YIELD_PHI, bit 22 YIELD_ALPHA: the joint whose resistance caused the
+ *        last yield (with YIELDING or PATIENT_STOP; KAF_ST_YIELD_JOINT(j) = 1 << (20 + j))
+ * bits 23-31 reserved (0)
  * The trip bits are those of the first tick that tripped (every cause and joint found in that
  * tick); later ticks add nothing. RUNNING/DWELL/FINISHED keep following the reference
  * generator, which keeps running after a trip (for logging) while the PWM stays 0. */
@@ -90,6 +98,11 @@ extern "C" {
 #define KAF_ST_TRIP_ENCODER_STUCK (1u << 8)
 #define KAF_ST_TRIP_PARAM (1u << 9)
 #define KAF_ST_TRIP_CALIBRATION (1u << 10)
+#define KAF_ST_YIELDING (1u << 11)
+#define KAF_ST_PATIENT_STOP (1u << 12)
+#define KAF_ST_TORQUE_LIMIT (1u << 13)
+#define KAF_ST_YIELD_SHIFT 20
+#define KAF_ST_YIELD_JOINT(j) (1u << (KAF_ST_YIELD_SHIFT + (unsigned)(j)))
 #define KAF_ST_JOINT_SHIFT 16
 #define KAF_ST_JOINT(j) (1u << (KAF_ST_JOINT_SHIFT + (unsigned)(j)))
 #define KAF_ST_JOINT_THETA KAF_ST_JOINT(KAF_THETA)
@@ -136,6 +149,11 @@ typedef struct KafCtrlOutputs {
     double obs_residual[KAF_N_MOTORS];/* motor-model check: how far (rad) the displacement the motor
                                          model allows lies outside what the encoder allows; > 0
                                          trips TRIP_ENCODER_STUCK */
+    double resistance[KAF_N_MOTORS];  /* patient resistance estimate (N m, joint torque beyond what
+                                         the same phase of the previous cycles needed, + against the
+                                         ramp's motion); 0 where it is not estimated (yield off,
+                                         not a cpm ramp, no template yet, yielding) */
+    int32_t yields;                   /* yields in the session so far */
 } KafCtrlOutputs;
 
 /* One window of the motor-model check (see kaf_ctrl.c): from an anchor, the tick at which the
@@ -157,6 +175,10 @@ typedef struct KafModelWindow {
 } KafModelWindow;
 
 #define KAF_MODEL_WINDOWS 2
+
+/* The resistance estimate's template (yield_enable): per cpm ramp (A->B, B->A) KAF_YIELD_BINS bins
+ * of equal ramp fraction, each the mean low-passed current of the bin in the cycle that recorded it. */
+#define KAF_YIELD_BINS 16
 
 /* All state of one controller. Allocate it (statically on the Due); treat it as opaque. */
 typedef struct KafController {
@@ -242,6 +264,45 @@ typedef struct KafController {
     int32_t mm_code_prev[KAF_N_MOTORS];   /* last tick's ADC code */
     uint64_t mm_decay[KAF_N_MOTORS];      /* (1 - beta)^k * 2^32, k ticks since the filters started */
     KafModelWindow mm_win[KAF_N_MOTORS][KAF_MODEL_WINDOWS];
+    /* reference time: the reference is evaluated at t = rt*tick_s; rt advances by rt_step a tick
+     * (+1; 0 while holding or stopped, -1 while a yield reverses), so without yields it is the
+     * tick count since the calibration and the reference the same as ever */
+    int64_t rt;
+    int32_t rt_step;
+    int32_t ref_ramp;                     /* the reference's cpm ramp this tick: 0 A->B, 1 B->A, -1 none */
+    double ref_f;                         /* its fraction of the ramp, in [0, 1) */
+    int32_t ref_dir[KAF_N_MOTORS];        /* the ramp's direction of motion per joint (+1, -1, 0) */
+    /* patient yield (derived) */
+    double y_thr_i[KAF_N_MOTORS];         /* yield_threshold_j/(kt_j*trans_ratio_j), A */
+    double y_fake[KAF_N_MOTORS];          /* what the tolerances can fake (N m; yield_fake_resistance) */
+    int64_t y_ticks;                      /* yield_time in ticks */
+    int64_t y_back_ticks;                 /* yield_back_time in ticks */
+    int64_t y_stop_ticks;                 /* yield_stop_time in ticks */
+    double y_stop_inv;                    /* 1/y_stop_ticks */
+    /* patient yield (runtime) */
+    double y_tmpl[KAF_N_MOTORS][2 * KAF_YIELD_BINS]; /* template: mean i_filt of the bin (A) */
+    int32_t y_stamp[2 * KAF_YIELD_BINS];  /* the cycle that recorded the bin (-1000: never) */
+    int32_t y_bin;                        /* the bin being accumulated, -1 none */
+    int32_t y_bin_cycle;                  /* the cycle it is accumulated in */
+    int32_t y_acc_ok;                     /* the bin is being recorded (entered at its start, forward,
+                                             no resistance above threshold, no yield) */
+    double y_acc[KAF_N_MOTORS];           /* sum of i_filt over the bin's ticks */
+    int32_t y_acc_n;
+    int64_t y_over[KAF_N_MOTORS];         /* consecutive ticks above the threshold */
+    int32_t y_mode;                       /* 0 none, 1 reversing, 2 holding */
+    int64_t y_left;                       /* ticks left of the yield */
+    int32_t y_cycle;                      /* the cycle the yield counts belong to */
+    int32_t y_count;                      /* yields in that cycle */
+    int32_t y_total;                      /* yields in the session */
+    int32_t y_ramp;                       /* the ramp the reversal runs back along */
+    uint32_t y_joint;                     /* KAF_ST_YIELD_JOINT bit of the last yield */
+    int32_t y_stopped;                    /* PATIENT_STOP latched */
+    int64_t y_stop_n;                     /* ticks since the soft stop began */
+    /* patient torque limit */
+    double tl_i[KAF_N_MOTORS];            /* measured-current limit (A); 0 = no limit */
+    double tl_r[KAF_N_MOTORS];            /* r_j*model_r_min: volts per ampere of excess */
+    double tl_v[KAF_N_MOTORS];            /* the voltage clamp (V) */
+    double u_prev[KAF_N_MOTORS];          /* last tick's voltage */
 } KafController;
 
 /* Validate *params and (re)initialise *ctrl. Returns KAF_OK, or KAF_EPARAM with a message in

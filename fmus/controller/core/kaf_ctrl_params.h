@@ -21,7 +21,7 @@ extern "C" {
 #define KAF_MODE_CPM 0
 #define KAF_MODE_SINE 1
 
-#define KAF_CTRL_N_PARAMS 118
+#define KAF_CTRL_N_PARAMS 130
 
 typedef struct KafCtrlParams {
     /* --- Timing and mode --- */
@@ -379,6 +379,58 @@ typedef struct KafCtrlParams {
     double  encoder_position_error;
         /* [counts] default 0.75, range [0, 1000]: slack of the check across several counts: the
            encoder's position error (edges this far from their nominal places) */
+    /* --- Patient interaction: yield and torque limit (issue 23; docs/controller.md: A CPM that yields to the patient) --- */
+    int32_t yield_enable;
+        /* [-] default 0, range [0, 1]: 1 = cpm yields to the patient: a resistance estimate above
+           yield_threshold_j for yield_time reverses (or holds) the ramp; yield_max_per_cycle yields
+           in one cycle stop the session softly. 0 (default) = off: every session is bit-identical
+           to one without the feature (enabling it by default waits for issue 23's Monte Carlo) */
+    int32_t yield_action;
+        /* [-] default 0, range [0, 1]: what a yield does: 0 = reverse the ramp (the reference runs
+           back along it for yield_back_time, at most to the ramp's start), 1 = hold the reference
+           for yield_back_time */
+    double  yield_threshold_theta;
+        /* [N m] default 0.174987, range [0, 10000]: resistance of theta (joint torque beyond what
+           the same phase of the previous cycles needed) above which the yield timer runs; with
+           yield_enable = 1 it must be at least what the current sensor's tolerances can fake
+           (noise, zero drift; tolerance model, docs/safety.md) */
+    double  yield_threshold_phi;
+        /* [N m] default 0.557958, range [0, 10000]: resistance of phi (joint torque beyond what the
+           same phase of the previous cycles needed) above which the yield timer runs; with
+           yield_enable = 1 it must be at least what the current sensor's tolerances can fake
+           (noise, zero drift; tolerance model, docs/safety.md) */
+    double  yield_threshold_alpha;
+        /* [N m] default 0.148789, range [0, 10000]: resistance of alpha (joint torque beyond what
+           the same phase of the previous cycles needed) above which the yield timer runs; with
+           yield_enable = 1 it must be at least what the current sensor's tolerances can fake
+           (noise, zero drift; tolerance model, docs/safety.md) */
+    double  yield_time;
+        /* [s] default 0.2, range [0.001, 10]: how long the resistance must stay above the threshold
+           (without a break) before the cpm yields */
+    double  yield_back_time;
+        /* [s] default 1, range [0.001, 60]: duration of a yield: how long the reference runs back
+           (yield_action 0) or holds (1) */
+    int32_t yield_max_per_cycle;
+        /* [-] default 3, range [1, 1000]: this many yields in one cycle end the session softly (PWM
+           ramped down over yield_stop_time, status PATIENT_STOP, never a fault trip) */
+    double  yield_stop_time;
+        /* [s] default 0.5, range [0.001, 10]: the soft stop ramps the PWM linearly from the PI's
+           value to 0 over this time */
+    double  torque_limit_theta;
+        /* [N m] default 0, range [0, 10000]: patient torque limit of theta: the measured current is
+           kept at or below torque_limit_theta*(1 -
+           current_gain_error_theta)/(kt_theta*trans_ratio_theta*model_kt_max) by a clamp on the
+           voltage (the documented margin: docs/controller.md); 0 (default) = no limit */
+    double  torque_limit_phi;
+        /* [N m] default 0, range [0, 10000]: patient torque limit of phi: the measured current is
+           kept at or below torque_limit_phi*(1 -
+           current_gain_error_phi)/(kt_phi*trans_ratio_phi*model_kt_max) by a clamp on the voltage
+           (the documented margin: docs/controller.md); 0 (default) = no limit */
+    double  torque_limit_alpha;
+        /* [N m] default 0, range [0, 10000]: patient torque limit of alpha: the measured current is
+           kept at or below torque_limit_alpha*(1 -
+           current_gain_error_alpha)/(kt_alpha*trans_ratio_alpha*model_kt_max) by a clamp on the
+           voltage (the documented margin: docs/controller.md); 0 (default) = no limit */
 } KafCtrlParams;
 
 /* X(type, name, unit, default, min, max) */
@@ -501,6 +553,18 @@ typedef struct KafCtrlParams {
     X(D, current_drift_alpha, "A/s", 0.000122827, 0.0, 10.0) \
     X(D, stuck_margin, "counts", 0.5, 0.0, 1000.0) \
     X(D, encoder_position_error, "counts", 0.75, 0.0, 1000.0) \
+    X(I, yield_enable, "-", 0, 0.0, 1.0) \
+    X(I, yield_action, "-", 0, 0.0, 1.0) \
+    X(D, yield_threshold_theta, "N m", 0.174987, 0.0, 10000.0) \
+    X(D, yield_threshold_phi, "N m", 0.557958, 0.0, 10000.0) \
+    X(D, yield_threshold_alpha, "N m", 0.148789, 0.0, 10000.0) \
+    X(D, yield_time, "s", 0.2, 0.001, 10.0) \
+    X(D, yield_back_time, "s", 1.0, 0.001, 60.0) \
+    X(I, yield_max_per_cycle, "-", 3, 1.0, 1000.0) \
+    X(D, yield_stop_time, "s", 0.5, 0.001, 10.0) \
+    X(D, torque_limit_theta, "N m", 0.0, 0.0, 10000.0) \
+    X(D, torque_limit_phi, "N m", 0.0, 0.0, 10000.0) \
+    X(D, torque_limit_alpha, "N m", 0.0, 0.0, 10000.0) \
     /* end of KAF_CTRL_PARAM_TABLE */
 
 /* Type of a parameter in KafCtrlParamInfo. */
