@@ -122,7 +122,9 @@ def test_status_bits_match_header():
             for m in re.finditer(r"#define KAF_ST_(\w+) \(1u << (\d+)\)", text)}
     shift = int(re.search(r"#define KAF_ST_JOINT_SHIFT (\d+)", text)[1])
     joints = {f"JOINT_{j.upper()}": 1 << (shift + i) for i, j in enumerate(cp.JOINTS)}
-    assert {**bits, **joints} == STATUS
+    yshift = int(re.search(r"#define KAF_ST_YIELD_SHIFT (\d+)", text)[1])
+    yields = {f"YIELD_{j.upper()}": 1 << (yshift + i) for i, j in enumerate(cp.MOTORS)}
+    assert {**bits, **joints, **yields} == STATUS
     phases = {m[1].lower(): int(m[2]) for m in re.finditer(r"#define KAF_PHASE_(\w+) (\d+)u", text)}
     assert phases == PHASE
 

@@ -292,6 +292,22 @@ def yield_fake_resistance(motor: str, *, ramp_time: float, dwell_time: float, yi
     return tpa * (noise + dr * age)
 
 
+def torque_limit_margin(motor: str, *, torque_per_amp: float | None = None, noise_sd: float | None = None,
+                        gain_error: float | None = None, kt_max: float | None = None,
+                        sigmas: float = 6.0) -> float:
+    """The documented margin (N m) by which the true motor torque may exceed ``torque_limit_j`` in steady
+    state: the core keeps the MEASURED current at or below ``torque_limit*(1 - gain_error)/(Kt N kt_max)``
+    (so that at the worst gain and Kt corner the true torque is the limit), and a measured current that
+    reads low by ``sigmas`` standard deviations of the noise lets the true one exceed it by
+    ``sigmas*sigma/(1 - gain_error)``, times ``Kt N kt_max``. Transients are bounded in time instead: the
+    clamp acts one tick late and settles within a few ticks (docs/controller.md)."""
+    sd = current_noise_sd(motor) if noise_sd is None else noise_sd
+    ge = current_gain_error(motor) if gain_error is None else gain_error
+    tpa = TORQUE_PER_AMP[motor] if torque_per_amp is None else torque_per_amp
+    kt = KT.hi if kt_max is None else kt_max
+    return tpa * kt * sigmas * sd / (1.0 - ge)
+
+
 def firmware_parameters() -> dict[str, float]:
     """The controller parameters derived from the tolerance model (defaults of controller_params)."""
     r_lo, r_hi = r_factor_range()

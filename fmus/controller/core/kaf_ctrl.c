@@ -1399,7 +1399,9 @@ static double check_motor_model(KafController *c, const KafCtrlInputs *in, int j
  * resisting patient is not learned as the leg); it is compared with only when recorded in this or
  * the two previous cycles. The bound what the tolerances can fake is yield_fake_resistance().
  *
- * Yield: r_j > yield_threshold_j for yield_time without a break: the reference time runs back
+ * Yield: r_j > yield_threshold_j for yield_time without a break, or the patient torque limit
+ * clamping motor j's voltage for yield_time without a break (in any cycle: a contracture present
+ * from the first cycle is in the template, the limit still meets it): the reference time runs back
  * (yield_action 0, to the ramp's start at most, then holds) or holds (1) for yield_back_time, the
  * status shows YIELDING and the joint, then the ramp goes on. The yield_max_per_cycle-th yield in a
  * cycle is the soft stop: the reference holds, the PWM is ramped down to 0 over yield_stop_time,
@@ -1490,8 +1492,16 @@ static void yield_tick(KafController *c, KafCtrlOutputs *out, uint32_t phase, in
     if (!fwd || b < 0) {
         for (j = 0; j < KAF_N_MOTORS; ++j) {
             c->y_over[j] = 0;
+            c->tl_over[j] = 0;
         }
         return;
+    }
+    /* the patient holds against the torque limit (any cycle, no template needed): a yield too */
+    for (j = 0; j < KAF_N_MOTORS; ++j) {
+        c->tl_over[j] = c->tl_act[j] ? c->tl_over[j] + 1 : 0;
+        if (c->tl_over[j] >= c->y_ticks && hit < 0) {
+            hit = j;
+        }
     }
     {
         double tm[KAF_N_MOTORS];
@@ -1525,6 +1535,7 @@ static void yield_tick(KafController *c, KafCtrlOutputs *out, uint32_t phase, in
         c->y_acc_ok = 0;
         for (j = 0; j < KAF_N_MOTORS; ++j) {
             c->y_over[j] = 0;
+            c->tl_over[j] = 0;
         }
         if (c->y_count >= p->yield_max_per_cycle) {
             c->y_stopped = 1;      /* the soft stop: the reference holds, the PWM ramps down */
@@ -1774,9 +1785,8 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
                 c->integ[j] += e * dt;
             }
             u = c->kp[j] * e + c->ki[j] * c->integ[j];
-            if (vsat < vmax && (u > vsat || u < -vsat)) {
-                tl_hit = 1;
-            }
+            c->tl_act[j] = vsat < vmax && (u > vsat || u < -vsat);
+            tl_hit |= c->tl_act[j];
             u = u > vsat ? vsat : (u < -vsat ? -vsat : u);
             if (c->y_stopped) {
                 /* the soft stop: the PI's voltage scaled down linearly to 0 over yield_stop_time */

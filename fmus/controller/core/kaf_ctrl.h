@@ -178,7 +178,7 @@ typedef struct KafModelWindow {
 
 /* The resistance estimate's template (yield_enable): per cpm ramp (A->B, B->A) KAF_YIELD_BINS bins
  * of equal ramp fraction, each the mean low-passed current of the bin in the cycle that recorded it. */
-#define KAF_YIELD_BINS 16
+#define KAF_YIELD_BINS 64
 
 /* All state of one controller. Allocate it (statically on the Due); treat it as opaque. */
 typedef struct KafController {
@@ -303,6 +303,9 @@ typedef struct KafController {
     double tl_r[KAF_N_MOTORS];            /* r_j*model_r_min: volts per ampere of excess */
     double tl_v[KAF_N_MOTORS];            /* the voltage clamp (V) */
     double u_prev[KAF_N_MOTORS];          /* last tick's voltage */
+    int32_t tl_act[KAF_N_MOTORS];         /* the clamp limited motor j's voltage in the last tick */
+    int64_t tl_over[KAF_N_MOTORS];        /* consecutive ticks it did (yield_enable: yield_time of
+                                             it is a yield too, the patient holding against the limit) */
 } KafController;
 
 /* Validate *params and (re)initialise *ctrl. Returns KAF_OK, or KAF_EPARAM with a message in
