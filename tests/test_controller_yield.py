@@ -54,10 +54,10 @@ class PatientPlant(MotorPlant):
         self.t += dt
 
 
-def session(params, seconds, patient=None, preset=None):
+def session(params, seconds, patient=None, preset=None, **plant_kw):
     """Run core + patient plant; returns (outs, true motor torques (n, 3), t (n,))."""
     core = ControllerCore({**TOY, **params}, preset=preset)
-    plant = PatientPlant(core.params, patient)
+    plant = PatientPlant(core.params, patient, **plant_kw)
     dt = core.params["tick_s"]
     outs, torque = [], []
     for _ in range(int(round(seconds / dt))):
@@ -270,25 +270,28 @@ def torque_limit_margin(m, p=cp.DEFAULTS):
                                   kt_max=p["model_kt_max"], sigmas=p["model_noise_sigmas"])
 
 
-def test_the_patient_torque_limit_holds_against_a_contracture():
-    """Knee tissue from 40 deg on, 60 N m/rad (the session's ROM goes to 80 deg). Without a limit the
-    robot pushes it with well over 10 N m; with torque_limit_theta = 3 N m the true motor torque stays at
-    or below 3 N m plus the documented margin (20 ms means; single ticks at most 3 ticks over it)."""
+BOX = [(kt, r) for kt in (cp.DEFAULTS["model_kt_min"], 1.0, cp.DEFAULTS["model_kt_max"])
+       for r in (cp.DEFAULTS["model_r_min"], cp.DEFAULTS["model_r_max"])]
+
+
+@pytest.mark.parametrize("kt_scale, r_scale", BOX)
+def test_the_patient_torque_limit_holds_against_a_contracture(kt_scale, r_scale):
+    """Knee tissue from 40 deg on, 60 N m/rad (the session's ROM goes to 80 deg), over the corners of
+    the motor's Kt and R tolerances. Without a limit the robot pushes it with well over 10 N m; with
+    torque_limit_theta = 3 N m the true motor torque stays at or below 3 N m plus the documented margin
+    at every tick."""
     patient = contracture(D(40), 60.0)
     base = {"n_cycles": 1, "check_tracking": 0, "check_session_rom": 0}
-    _, free, _ = session(base, 14.0, patient)
+    plant = {"kt_scale": kt_scale, "r_scale": r_scale}
+    _, free, _ = session(base, 14.0, patient, **plant)
     assert free[:, THETA].max() > 10.0
     limit = 3.0
-    outs, tq, t = session({**base, "torque_limit_theta": limit}, 14.0, patient)
-    margin = torque_limit_margin("theta")
-    means = tq[: len(tq) // 20 * 20, THETA].reshape(-1, 20).mean(axis=1)
-    assert means.max() <= limit + margin
-    lengths, _ = runs_above(tq[:, THETA], limit + margin)
-    assert lengths.max(initial=0) <= 3
+    outs, tq, t = session({**base, "torque_limit_theta": limit}, 14.0, patient, **plant)
+    assert np.abs(tq[:, THETA]).max() <= limit + torque_limit_margin("theta")
     assert has(outs, "TORQUE_LIMIT").any()
     assert not has(outs, "TRIPPED").any()
     # the limit really limits: the leg stops short of where the free run pushed it
-    assert tq[:, THETA].max() < free[:, THETA].max()
+    assert col(outs, "angle", THETA).max() < D(50)
 
 
 def test_a_contracture_present_from_the_first_cycle_ends_the_session_by_yielding():
@@ -301,5 +304,4 @@ def test_a_contracture_present_from_the_first_cycle_ends_the_session_by_yielding
     assert len(ks) == cp.DEFAULTS["yield_max_per_cycle"]
     assert set(col(outs, "cycle")[ks]) == {0}
     assert has(outs, "PATIENT_STOP")[-1] and not has(outs, "TRIPPED").any()
-    means = tq[: len(tq) // 20 * 20, THETA].reshape(-1, 20).mean(axis=1)
-    assert means.max() <= limit + torque_limit_margin("theta")
+    assert np.abs(tq[:, THETA]).max() <= limit + torque_limit_margin("theta")

@@ -1006,7 +1006,6 @@ static void derive(KafController *c)
             c->tl_i[j] = tl[j] > 0.0 ? tl[j] * (1.0 - ge[j]) / (c->torque_per_amp[j] * p->model_kt_max)
                                      : 0.0;
             c->tl_r[j] = r[j] * p->model_r_min;
-            c->tl_v[j] = p->supply_voltage;
         }
     }
 }
@@ -1760,34 +1759,31 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
         int32_t pwm = 0;
         if (c->trip == 0u && !calibrating) {
             const double vmax = p->supply_voltage;
-            double vsat = vmax;
+            double vhi = vmax, vlo = -vmax;
             double e = out->ref[j] - out->angle[j];
             double u_pre = c->kp[j] * e + c->ki[j] * c->integ[j];
             if (c->tl_i[j] > 0.0) {
-                /* patient torque limit: a clamp on the voltage that keeps the measured current in
-                 * the drive's direction at or below tl_i (one step of R_min*(excess) a tick down;
-                 * R_min*(room) up, to the supply at most) */
-                const double ia = c->u_prev[j] < 0.0 ? -out->current[j] : out->current[j];
-                double v;
-                if (ia > c->tl_i[j]) {
-                    v = fabs(c->u_prev[j]) - c->tl_r[j] * (ia - c->tl_i[j]);
-                    c->tl_v[j] = v > 0.0 ? v : 0.0;
-                } else {
-                    v = c->tl_v[j] + c->tl_r[j] * (c->tl_i[j] - ia);
-                    c->tl_v[j] = v < vmax ? v : vmax;
-                }
-                vsat = c->tl_v[j];
+                /* patient torque limit: bounds on the voltage that keep the measured current within
+                 * +-tl_i, whichever drives it (the PI, or the leg back-driving the motor). Over a
+                 * tick the current follows a voltage step dv by at most dv/R (the back-EMF as it
+                 * was), so last tick's voltage plus R_min*(room to the limit) is the most that keeps
+                 * it within: the room is negative beyond the limit, and the bound pulls back */
+                const double i = out->current[j], il = c->tl_i[j], rr = c->tl_r[j];
+                double v = c->u_prev[j] + rr * (il - i);
+                vhi = v < vmax ? (v > -vmax ? v : -vmax) : vmax;
+                v = c->u_prev[j] - rr * (il + i);
+                vlo = v > -vmax ? (v < vhi ? v : vhi) : -vmax;
             }
             /* anti-windup by conditional integration: skip the integration while the output
              * is saturated in the direction of the error (forward-Euler integral); none during
              * the soft stop */
-            if (!((u_pre >= vsat && e > 0.0) || (u_pre <= -vsat && e < 0.0)) && !c->y_stopped) {
+            if (!((u_pre >= vhi && e > 0.0) || (u_pre <= vlo && e < 0.0)) && !c->y_stopped) {
                 c->integ[j] += e * dt;
             }
             u = c->kp[j] * e + c->ki[j] * c->integ[j];
-            c->tl_act[j] = vsat < vmax && (u > vsat || u < -vsat);
+            c->tl_act[j] = c->tl_i[j] > 0.0 && (u > vhi || u < vlo);
             tl_hit |= c->tl_act[j];
-            u = u > vsat ? vsat : (u < -vsat ? -vsat : u);
+            u = u > vhi ? vhi : (u < vlo ? vlo : u);
             if (c->y_stopped) {
                 /* the soft stop: the PI's voltage scaled down linearly to 0 over yield_stop_time */
                 u = c->y_stop_n < c->y_stop_ticks

@@ -301,7 +301,6 @@ typedef struct KafController {
     /* patient torque limit */
     double tl_i[KAF_N_MOTORS];            /* measured-current limit (A); 0 = no limit */
     double tl_r[KAF_N_MOTORS];            /* r_j*model_r_min: volts per ampere of excess */
-    double tl_v[KAF_N_MOTORS];            /* the voltage clamp (V) */
     double u_prev[KAF_N_MOTORS];          /* last tick's voltage */
     int32_t tl_act[KAF_N_MOTORS];         /* the clamp limited motor j's voltage in the last tick */
     int64_t tl_over[KAF_N_MOTORS];        /* consecutive ticks it did (yield_enable: yield_time of
