@@ -90,6 +90,27 @@ for _rid, _a, _b, _strict, _why in (
     RULES_LIST.append(_r)
     _RELATIONS.append((_rid, _spec, False))
 
+_MOTORS = ("theta", "phi", "alpha")
+for _m in _MOTORS:
+    RULES_LIST.append(Rule(
+        f"yield_threshold_{_m}",
+        f"`yield_enable` = 1: `yield_threshold_{_m}` >= the resistance the current sensor's tolerances can "
+        f"fake, `kt_{_m}*trans_ratio_{_m}*(model_noise_sigmas*current_noise_sd_{_m}*sqrt(2(1 - a)/(1 + a)) + "
+        f"current_drift_{_m}*2*(2*(ramp_time + dwell_time) + 2*yield_max_per_cycle*yield_back_time))`, "
+        f"`a = exp(-2 pi current_filter_fc tick_s)` (docs/controller.md, A CPM that yields to the patient)",
+        (f"yield_threshold_{_m}",)))
+
+
+def yield_fake(v: dict, m: str) -> float:
+    """The core's bound of ``yield_threshold_<m>`` for the parameter set ``v``."""
+    from .tolerance_model import yield_fake_resistance
+    return yield_fake_resistance(
+        m, ramp_time=v["ramp_time"], dwell_time=v["dwell_time"], yield_max_per_cycle=v["yield_max_per_cycle"],
+        yield_back_time=v["yield_back_time"], current_filter_fc=v["current_filter_fc"], tick_s=v["tick_s"],
+        model_noise_sigmas=v["model_noise_sigmas"], torque_per_amp=v[f"kt_{m}"] * v[f"trans_ratio_{m}"],
+        noise_sd=v[f"current_noise_sd_{m}"], drift=v[f"current_drift_{m}"])
+
+
 _ENVELOPE_CPM = {
     "theta": "state A: `theta_flexed`; state B: `theta_flexed + s*(theta_extended - theta_flexed)`",
     "phi": "`s*phi_inversion` (A), `s*phi_eversion` (B)",
@@ -189,6 +210,10 @@ def first_violation(overrides: dict) -> tuple[str, str] | None:
         vb = v[b] if isinstance(b, str) else b
         if not (va < vb if strict else va <= vb):
             return rid, blamed(v, [x for x in (a, b) if isinstance(x, str)])
+    if v["yield_enable"]:
+        for m in _MOTORS:
+            if not yield_fake(v, m) <= v[f"yield_threshold_{m}"]:
+                return f"yield_threshold_{m}", f"yield_threshold_{m}"
     return _envelope(v)
 
 
@@ -207,6 +232,7 @@ def _examples() -> dict[str, tuple]:
         "model_l_min": ({"model_l_min": 1.1},), "model_l_max": ({"model_l_max": 0.9},),
         "drop_max<supply_min": ({"supply_voltage_min": 3.0},),
         "cal_settle": ({"cal_settle_time": 0.3}, {"cal_time": 0.01}),
+        **{f"yield_threshold_{m}": ({"yield_enable": 1, f"yield_threshold_{m}": 0.1},) for m in _MOTORS},
         "cpm_rom_theta": ({"theta_flexed": D(-60)}, {"theta_extended": D(100)}, {"rom_max_theta": D(75)},
                           {"rom_min_theta": D(5)}),
         "cpm_rom_phi": ({"phi_inversion": D(65)}, {"phi_eversion": D(-65)}, {"rom_max_phi": D(15)},
