@@ -13,7 +13,7 @@ import numpy as np
 from kafsim.orchestrator.execution import Observer
 
 __all__ = ["RECORD_COLUMNS", "COLUMN_SOURCES", "RowObserver", "MemoryLog", "SessionMonitor", "ProgressObserver",
-           "TRIP_WORDS", "status_text"]
+           "TRIP_WORDS", "status_text", "yield_joint"]
 
 J4 = ("theta", "phi", "alpha", "psi")
 J3 = ("theta", "phi", "alpha")
@@ -51,6 +51,12 @@ def status_text(word: int) -> str:
     causes = [text for name, text in TRIP_WORDS.items() if word & STATUS[name]]
     joints = [name[len("JOINT_"):].lower() for name, bit in STATUS.items() if name.startswith("JOINT_") and word & bit]
     return ", ".join(causes) + (f" ({', '.join(joints)})" if joints else "")
+
+
+def yield_joint(word: int) -> str:
+    """The joint a status word's YIELD_* bits name (the last yield's), e.g. ``theta``."""
+    names = [name[len("YIELD_"):].lower() for name, bit in STATUS.items() if name.startswith("YIELD_") and word & bit]
+    return ", ".join(names) or "joint unknown"
 
 
 class RowObserver(Observer):
@@ -126,12 +132,17 @@ class SessionMonitor(Observer):
     """
 
     def __init__(self, controller: str = "controller", trip_grace_ns: int = 100_000_000,
-                 reference_mode: int = 0):
+                 reference_mode: int = 0, yield_stop_ns: int = 500_000_000, yield_action: int = 0):
         self.controller = controller
         self.grace = trip_grace_ns
         self.sine = int(reference_mode) == 1
         self.tripped_at: int | None = None
         self.trip_text = ""
+        #: the controller's soft stop for patient resistance (PATIENT_STOP, issue 23): its tick, or None
+        self.patient_stop_at: int | None = None
+        self.yield_stop_ns = int(yield_stop_ns)
+        self.yield_action = int(yield_action)
+        self.yields = 0
 
     def setup(self, execution):
         alg = execution.algorithm
@@ -176,6 +187,17 @@ class SessionMonitor(Observer):
         new_period = self.sine and last is not None and phase == last[1] == 1 and cycle != last[2]
         if ((last is None or phase != last[1]) and phase != 3) or new_period:
             execution.log(t_ns, "INFO", self._phase_text(phase, cycle))
+        was = int(last[0]) if last is not None else 0
+        if status & STATUS["YIELDING"] and not was & STATUS["YIELDING"]:
+            self.yields += 1
+            how = "reverses" if self.yield_action == 0 else "holds"
+            execution.log(t_ns, "WARN", f"yield to the patient: resistance ({yield_joint(status)}); the ramp {how}")
+        if status & STATUS["PATIENT_STOP"] and self.patient_stop_at is None and self.tripped_at is None:
+            self.yields += 1
+            self.patient_stop_at = t_ns
+            execution.log(t_ns, "WARN", f"patient resistance ({yield_joint(status)}): repeated yields in one cycle; "
+                                        "PWM ramped down, the session stops (no fault)")
+            execution.request_stop(t_ns + self.yield_stop_ns + self.grace, "patient resistance")
         if status & STATUS["TRIPPED"] and self.tripped_at is None:
             self.tripped_at = t_ns
             self.trip_status = status
@@ -192,6 +214,9 @@ class SessionMonitor(Observer):
         if reason == "session finished":
             n = self._cycles_done
             text = f"session finished: {n} cycle{'s' if n != 1 else ''} done, the controller reports FINISHED"
+        elif reason == "patient resistance":
+            text = (f"session end (patient resistance): {(self.yield_stop_ns + self.grace) / 1e6:g} ms after the "
+                    "soft stop began, PWM at zero")
         elif reason == "safety trip":
             text = f"session end (safety trip): {self.grace / 1e6:g} ms after the trip, PWM at zero"
         elif error:

@@ -19,11 +19,13 @@ from kafsim.orchestrator.manipulators import FaultInjector
 from kafsim.orchestrator.observers import MemoryLog, ProgressObserver, RowObserver, SessionMonitor
 from kafsim.orchestrator.scenario import Scenario, subject_values
 from kafsim.orchestrator.system import SystemStructure
+from kafsim.fmus.controller.params import DEFAULTS as CTRL_DEFAULTS
 from kafsim.orchestrator.transforms import PwmToDuty, SensorSampling, controller_resolution
 
 __all__ = ["PAPER_RMS_BOUNDS_DEG", "motor_limited", "SessionResult", "build_system", "check_controller_fmu",
            "controller_parameters", "plant_parameters_for",
-           "session_length_s", "execute_session", "summarise", "SUMMARY_KEYS", "OUTCOMES"]
+           "session_length_s", "execute_session", "summarise", "SUMMARY_KEYS", "OUTCOMES",
+           "EXIT_STOPPED_BY_PATIENT"]
 
 #: Figure 11 / sec. 4.2: "RMS of the tracking error for theta is less than 1.5 deg, while it is less
 #: than 0.6 deg for the other coordinates"
@@ -65,6 +67,9 @@ def session_length_s(ctrl: dict) -> float:
         body = c["n_cycles"] * c["sine_period"]
     else:
         body = c["dwell_time"] + c["n_cycles"] * 2 * (c["ramp_time"] + c["dwell_time"])
+        if int(c.get("yield_enable", 0)):
+            # every yield but a cycle's last (the soft stop) adds at most a reversal and the way back
+            body += c["n_cycles"] * (c["yield_max_per_cycle"] - 1) * 2 * c["yield_back_time"]
     approach = 2.0 * math.pi / max(c["approach_speed_min"], 1e-3)   # worst case, capped below
     return body + min(approach, 30.0) + 1.0
 
@@ -132,14 +137,21 @@ class SessionResult:
     trip_t_ns: int | None = None   #: tick of the safety trip (None: no trip)
     trip_status: int = 0           #: the controller's status word at the trip (causes and joints)
     realtime: dict | None = None   #: --realtime: realtime.Pacer.stats() (ticks, missed, late_us)
+    #: the controller stopped the session softly for patient resistance (PATIENT_STOP, issue 23)
+    stopped_by_patient: bool = False
+    patient_stop_t_ns: int | None = None  #: tick the soft stop began (None: none)
+    yields: int = 0                #: yields to the patient (the soft stop's included)
 
     @property
     def exit_code(self) -> int:
+        """0 completed, 3 safety trip, 4 stopped by the patient (docs/cosimulation.md), else the error's."""
         if isinstance(self.error, KeyboardInterrupt):
             return 130
         if self.error is not None:
             return getattr(self.error, "exit_code", 1)
-        return 3 if self.tripped else 0
+        if self.tripped:
+            return 3
+        return EXIT_STOPPED_BY_PATIENT if self.stopped_by_patient else 0
 
 
 def execute_session(sc: Scenario, *, fmu_dir: Path | None = None, controller_slave=None,
@@ -178,7 +190,11 @@ def execute_session(sc: Scenario, *, fmu_dir: Path | None = None, controller_sla
     sinks = [log]
     if recorder is not None:
         sinks.append(recorder.record_block)
-    monitor = SessionMonitor(reference_mode=int(controller_parameters(sc).get("mode", 0)))
+    cparams = controller_parameters(sc)
+    monitor = SessionMonitor(reference_mode=int(cparams.get("mode", 0)),
+                             yield_stop_ns=int(round(float(cparams.get("yield_stop_time", CTRL_DEFAULTS["yield_stop_time"]))
+                                                     * 1e9)),
+                             yield_action=int(cparams.get("yield_action", CTRL_DEFAULTS["yield_action"])))
     ex.add_observer(monitor)
     ex.add_observer(RowObserver(sinks))
     if recorder is not None:
@@ -198,7 +214,9 @@ def execute_session(sc: Scenario, *, fmu_dir: Path | None = None, controller_sla
     return SessionResult(sc, log, list(ex.events), result.steps, tick_ns, result.wall_s, result.stop_reason,
                          monitor.tripped_at is not None, result.error, guids=guids,
                          kernel_steps=algorithm.kernel_steps, trip_t_ns=monitor.tripped_at,
-                         trip_status=getattr(monitor, "trip_status", 0), realtime=pacer.stats() if pacer else None)
+                         trip_status=getattr(monitor, "trip_status", 0), realtime=pacer.stats() if pacer else None,
+                         stopped_by_patient=monitor.patient_stop_at is not None,
+                         patient_stop_t_ns=monitor.patient_stop_at, yields=monitor.yields)
 
 
 class _RecorderEvents(Observer):
@@ -256,6 +274,7 @@ def summarise(res: SessionResult) -> dict:
         "recording": str(res.recording) if res.recording else None,
         "outcome": outcome(res),
         "stop_reason": res.stop_reason,
+        "yields": int(getattr(res, "yields", 0)),
         "peak_current_a": peak_currents(res),
         "trip": trip_summary(res),
         "faults": [{"kind": f.kind, "joint": f.joint, "t_s": f.t_s} for f in res.scenario.faults],
@@ -263,14 +282,19 @@ def summarise(res: SessionResult) -> dict:
     }
 
 
-#: what a session came to: ran to its end (finished or duration reached), stopped by the safety layer, or failed
-OUTCOMES = ("completed", "safety_trip", "error")
+#: what a session came to: ran to its end (finished or duration reached), stopped by the safety layer, stopped
+#: softly by the controller for patient resistance (repeated yields in one cycle, issue 23), or failed
+OUTCOMES = ("completed", "safety_trip", "stopped_by_patient", "error")
+#: ``kafsim run``'s exit status for a session stopped by the patient (0 completed, 3 safety trip)
+EXIT_STOPPED_BY_PATIENT = 4
 
 
 def outcome(res: SessionResult) -> str:
     if res.error is not None:
         return "error"
-    return "safety_trip" if res.tripped else "completed"
+    if res.tripped:
+        return "safety_trip"
+    return "stopped_by_patient" if getattr(res, "stopped_by_patient", False) else "completed"
 
 
 def trip_summary(res: SessionResult) -> dict | None:
@@ -311,8 +335,12 @@ SUMMARY_KEYS = (
     ("wall_s", "number", "s", "wall time of the run (not deterministic)"),
     ("realtime_factor", "number", "", "simulated / wall time (not deterministic)"),
     ("recording", "string or null", "", "path of the MCAP recording, if one was written"),
-    ("outcome", "string", "", "completed (ran to its end), safety_trip (stopped by the safety layer) or error"),
-    ("stop_reason", "string", "", "why the run ended: session finished, duration reached, safety trip, error"),
+    ("outcome", "string", "", "completed (ran to its end), safety_trip (stopped by the safety layer), "
+     "stopped_by_patient (the controller's soft stop for patient resistance: repeated yields in one cycle, "
+     "docs/controller.md) or error"),
+    ("stop_reason", "string", "", "why the run ended: session finished, duration reached, safety trip, "
+     "patient resistance, error"),
+    ("yields", "integer", "", "how often the cpm yielded to the patient (yield_enable; the soft stop's included)"),
     ("trip", "object or null", "", "the safety trip, null without one"),
     ("trip.t", "number", "s", "time of the trip (the tick the controller set TRIPPED)"),
     ("trip.cause", "string", "", "the trip causes, e.g. encoder stuck (motor-model mismatch)"),

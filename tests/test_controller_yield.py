@@ -305,3 +305,39 @@ def test_a_contracture_present_from_the_first_cycle_ends_the_session_by_yielding
     assert set(col(outs, "cycle")[ks]) == {0}
     assert has(outs, "PATIENT_STOP")[-1] and not has(outs, "TRIPPED").any()
     assert np.abs(tq[:, THETA]).max() <= limit + torque_limit_margin("theta")
+
+
+# ---------------------------------------------------------------------------------------------
+# the orchestrator: outcome stopped_by_patient, exit status 4
+YIELD_SCENARIO = """
+[scenario]
+name = "yield-limit"
+description = "the cpm yields to a knee torque limit the leg's own weight exceeds"
+tick_us = 1000
+[subject]
+preset = 2
+[controller]
+n_cycles = 2
+yield_enable = 1
+torque_limit_theta = 1.0
+"""
+
+
+@pytest.mark.integration
+def test_a_session_stopped_by_the_patient_has_its_own_outcome_and_exit_status(tmp_path):
+    """On the FMU rig: a 1 N m knee torque limit (below what lifting the shank needs) holds the knee, holding
+    against it is a yield, the third in the cycle stops the session softly: outcome stopped_by_patient,
+    exit status 4, no trip, the yields and the soft stop as events (from the status word)."""
+    from tests.cli_helpers import kafsim
+    sc = tmp_path / "yield.toml"
+    sc.write_text(YIELD_SCENARIO)
+    out = tmp_path / "summary.json"
+    proc = kafsim("run", sc, "--no-record", "--quiet", "--summary-json", out, timeout=900)
+    assert proc.returncode == 4, (proc.stdout, proc.stderr)
+    s = json.loads(out.read_text())
+    assert (s["outcome"], s["stop_reason"], s["yields"], s["trip"]) == \
+        ("stopped_by_patient", "patient resistance", 3, None)
+    texts = [e["text"] for e in s["events"]]
+    assert sum(t.startswith("yield to the patient: resistance (theta)") for t in texts) == 2
+    assert any(t.startswith("patient resistance (theta)") for t in texts)
+    assert not any(t.startswith("safety trip") for t in texts)

@@ -27,7 +27,7 @@ ENCODERS = ("theta", "phi", "alpha", "psi")
 MOTORS = ("theta", "phi", "alpha")
 #: the parameter table's unit text -> FMI unit; "-" (a ratio or gain) is dimensionless, "1" (FMI 2.0 has
 #: units on Real variables only: Integer parameters such as adc_bits carry theirs in the description)
-_UNITS = {"-": "1", "N m/A": "N.m/A", "V/(rad s)": "V/(rad.s)", "bits": None, "counts": "1", "1/s": "s-1"}
+_UNITS = {"-": "1", "N m": "N.m", "N m/A": "N.m/A", "V/(rad s)": "V/(rad.s)", "bits": None, "counts": "1", "1/s": "s-1"}
 
 #: what the microcontroller reads (name, type) and drives: the contract with the serial bridge
 INPUTS = [(f"encoder_count_{j}", "Integer") for j in ENCODERS] + [(f"adc_code_{j}", "Integer") for j in MOTORS]
@@ -62,7 +62,9 @@ def variables() -> list[Variable]:
     v += [Variable("status", "Integer", "output", "discrete",
                    description="status bit flags: 0 running, 1 dwell, 2 finished, 3 tripped, 4 robot ROM, "
                                "5 session ROM, 6 tracking, 7 encoder jump, 8 encoder stuck, 9 parameter, "
-                               "16-19 tripped joint theta/phi/alpha/psi (docs/controller.md)"),
+                               "10 calibration, 11 yielding to the patient, 12 patient stop (soft, not a "
+                               "trip), 13 torque limit, 16-19 tripped joint theta/phi/alpha/psi, 20-22 "
+                               "yield joint theta/phi/alpha (docs/controller.md)"),
           Variable("phase", "Integer", "output", "discrete",
                    description="reference phase: 0 approach, 1 ramp, 2 dwell, 3 finished"),
           Variable("cycle", "Integer", "output", "discrete",

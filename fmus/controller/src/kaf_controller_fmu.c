@@ -67,7 +67,27 @@ int model_do_step(ModelData *m, double t, double h, char *msg, size_t n)
         m->internal.logged_trip = o.status;
         size_t len = kaf_ctrl_trip_text(o.status, msg, n);
         snprintf(msg + len, len < n ? n - len : 0, " (t = %.6g s)", t + h);
+        m->internal.last_status = o.status;
         return KAF_STEP_EVENT;
+    }
+    {
+        /* the cpm yields to the patient (yield_enable; docs/controller.md): log each yield and the
+         * soft stop once, as events of the step (no error) */
+        const uint32_t now = o.status, was = m->internal.last_status;
+        const char *joint = (now & KAF_ST_YIELD_JOINT(KAF_THETA)) ? "theta"
+                            : (now & KAF_ST_YIELD_JOINT(KAF_PHI)) ? "phi"
+                            : (now & KAF_ST_YIELD_JOINT(KAF_ALPHA)) ? "alpha" : "joint unknown";
+        m->internal.last_status = now;
+        if ((now & KAF_ST_PATIENT_STOP) && !(was & KAF_ST_PATIENT_STOP)) {
+            snprintf(msg, n, "patient resistance (%s): repeated yields in one cycle; PWM ramped down, the "
+                     "session stops (no fault) (t = %.6g s)", joint, t + h);
+            return KAF_STEP_EVENT;
+        }
+        if ((now & KAF_ST_YIELDING) && !(was & KAF_ST_YIELDING)) {
+            snprintf(msg, n, "yield to the patient: resistance (%s); the ramp %s (t = %.6g s)", joint,
+                     m->internal.ctrl.p.yield_action == 0 ? "reverses" : "holds", t + h);
+            return KAF_STEP_EVENT;
+        }
     }
     return KAF_STEP_OK;
 }

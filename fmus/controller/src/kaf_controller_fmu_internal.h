@@ -9,6 +9,7 @@ typedef struct ModelInternal {
     KafController ctrl;
     int started;   /* the first tick with a sensor reading has happened (kaf_controller_fmu.c) */
     uint32_t logged_trip;   /* the trip already logged (TRIPPED bit set once logged) */
+    uint32_t last_status;   /* last tick's status word (the yield events: YIELDING, PATIENT_STOP) */
 } ModelInternal;
 
 #endif

@@ -3,7 +3,9 @@
 SCENARIO is a preset (scenarios/*.toml: paper-sim, paper-experiment, paper-sine, ...) or a TOML
 file. Prints RMS tracking errors against the paper's Figure 11 bounds, peak torques and currents,
 the ROM reached, events, steps, wall time and real-time factor. Exit status: 0 session completed,
-3 a safety trip ended it, 2 bad input, 1 a runtime failure (FMU error, lost serial link).
+3 a safety trip ended it, 4 the controller stopped it softly for patient resistance (outcome
+stopped_by_patient: repeated yields in one cycle, docs/controller.md), 2 bad input, 1 a runtime failure
+(FMU error, lost serial link).
 """
 
 from __future__ import annotations
