@@ -140,7 +140,7 @@ def test_a_trip_exactly_at_the_end_of_the_window_passes_and_one_tick_later_fails
     ('metric = "rms_deg.phi"\nequals = 1\ntol = -1', ["expect[0].tol", ">= 0"]),
     ('metric = "rms_deg.phi"\nlt = "1"', ["expect[0].lt", "a finite number"]),
     ('metric = "rms_deg.phi"\nlt = 1\nbogus = 2', ["expect[0].bogus", "unknown key"]),
-    ('outcome = "finished"', ["expect[0].outcome", "completed, safety_trip, error"]),
+    ('outcome = "finished"', ["expect[0].outcome", "completed, safety_trip, stopped_by_patient, error"]),
     ('event = "safety trip"\nwithin_ms_of_fault = 50', ["expect[0].within_ms_of_fault", "[[faults]]"]),
     ('event = ""', ["expect[0].event"]),
     ('metric = "rms_deg.phi"\noutcome = "completed"', ["expect[0]", "exactly one of", "metric and outcome"]),

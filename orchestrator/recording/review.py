@@ -193,7 +193,7 @@ def session_summary(s: SessionData) -> dict:
     Keys: ``scenario``, ``subject``, ``duration_s``, ``rms_deg`` (theta, phi, alpha; with
     :func:`kafsim.orchestrator.metrics.rms_tracking_error_deg`, the run summary's function),
     ``bounds_deg`` (the paper's Figure 11), ``peak_torque_nm`` (joints), ``peak_current_a``,
-    ``rom_deg``, ``outcome`` (completed, safety_trip, error, cut; baseline or unknown for a complete
+    ``rom_deg``, ``outcome`` (completed, safety_trip, stopped_by_patient, error, cut; baseline or unknown for a complete
     file without a closing event), ``stop_reason``, ``trip``
     ({t, cause, joint} or None), ``faults`` ([{t, text}]), ``events``.
     """
@@ -258,6 +258,8 @@ def session_summary(s: SessionData) -> dict:
         out["outcome"] = "cut"
     elif trip is not None:
         out["outcome"] = "safety_trip"
+    elif stop == "patient resistance":
+        out["outcome"] = "stopped_by_patient"
     elif stop == "error" or any(e.level in ("ERROR", "FATAL") for e in s.events):
         out["outcome"] = "error"
     else:
@@ -281,7 +283,8 @@ def _subject(s: SessionData):
         return s.metadata.get("subject", "?")
 
 
-_OUTCOME_WORDS = {"completed": "completed", "safety_trip": "SAFETY TRIP", "error": "ERROR",
+_OUTCOME_WORDS = {"completed": "completed", "safety_trip": "SAFETY TRIP", "stopped_by_patient": "STOPPED BY THE PATIENT",
+                  "error": "ERROR",
                   "cut": "CUT SHORT (recovered recording)", "baseline": "baseline", "unknown": "outcome unknown"}
 
 
