@@ -1006,6 +1006,7 @@ static void derive(KafController *c)
             c->tl_i[j] = tl[j] > 0.0 ? tl[j] * (1.0 - ge[j]) / (c->torque_per_amp[j] * p->model_kt_max)
                                      : 0.0;
             c->tl_r[j] = r[j] * p->model_r_min;
+            c->tl_on[j] = c->tl_i[j] > 0.0;
         }
     }
 }
@@ -1762,7 +1763,7 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
             double vhi = vmax, vlo = -vmax;
             double e = out->ref[j] - out->angle[j];
             double u_pre = c->kp[j] * e + c->ki[j] * c->integ[j];
-            if (c->tl_i[j] > 0.0) {
+            if (c->tl_on[j]) {
                 /* patient torque limit: bounds on the voltage that keep the measured current within
                  * +-tl_i, whichever drives it (the PI, or the leg back-driving the motor). Over a
                  * tick the current follows a voltage step dv by at most dv/R (the back-EMF as it
@@ -1781,8 +1782,10 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
                 c->integ[j] += e * dt;
             }
             u = c->kp[j] * e + c->ki[j] * c->integ[j];
-            c->tl_act[j] = c->tl_i[j] > 0.0 && (u > vhi || u < vlo);
-            tl_hit |= c->tl_act[j];
+            if (c->tl_on[j]) {
+                c->tl_act[j] = u > vhi || u < vlo;
+                tl_hit |= c->tl_act[j];
+            }
             u = u > vhi ? vhi : (u < vlo ? vlo : u);
             if (c->y_stopped) {
                 /* the soft stop: the PI's voltage scaled down linearly to 0 over yield_stop_time */

@@ -300,6 +300,8 @@ typedef struct KafController {
     int64_t y_stop_n;                     /* ticks since the soft stop began */
     /* patient torque limit */
     double tl_i[KAF_N_MOTORS];            /* measured-current limit (A); 0 = no limit */
+    int32_t tl_on[KAF_N_MOTORS];          /* tl_i > 0 (an integer test: the tick without a limit
+                                             pays no soft-float comparison for it) */
     double tl_r[KAF_N_MOTORS];            /* r_j*model_r_min: volts per ampere of excess */
     double u_prev[KAF_N_MOTORS];          /* last tick's voltage */
     int32_t tl_act[KAF_N_MOTORS];         /* the clamp limited motor j's voltage in the last tick */
