@@ -148,9 +148,11 @@ def test_with_yield_off_the_core_is_bit_identical_to_before(case):
 
 @pytest.mark.parametrize("case", ["cpm_default", "cpm_experiment_growth"])
 def test_yield_on_that_never_triggers_changes_nothing(case):
-    """Enabled, with the thresholds at their maximum: the estimator runs, nothing else changes."""
+    """Enabled, with the thresholds and the torque limits at their maximum: the estimator and the limit's
+    bounds run, nothing else changes (the PI's saturation at the supply is no torque limit)."""
     params, preset, seconds = REFERENCE_CASES[case]
-    high = {**params, "yield_enable": 1, **{f"yield_threshold_{m}": 1e4 for m in cp.MOTORS}}
+    high = {**params, "yield_enable": 1, **{f"yield_threshold_{m}": 1e4 for m in cp.MOTORS},
+            **{f"torque_limit_{m}": 1e4 for m in cp.MOTORS}}
     assert _digest(high, preset, seconds) == json.loads(FIXTURE.read_text())[case]
 
 
@@ -288,6 +290,11 @@ def test_the_patient_torque_limit_holds_against_a_contracture(kt_scale, r_scale)
     limit = 3.0
     outs, tq, t = session({**base, "torque_limit_theta": limit}, 14.0, patient, **plant)
     assert np.abs(tq[:, THETA]).max() <= limit + torque_limit_margin("theta")
+    # the margin is the current's noise; the toy plant's sensor has none and no gain error, so here the
+    # limit itself holds (at the Kt corner model_kt_max exactly, below it with room)
+    assert np.abs(tq[:, THETA]).max() <= limit * (1 + 1e-3)
+    if kt_scale == cp.DEFAULTS["model_kt_max"]:
+        assert np.abs(tq[:, THETA]).max() > 0.9 * limit
     assert has(outs, "TORQUE_LIMIT").any()
     assert not has(outs, "TRIPPED").any()
     # the limit really limits: the leg stops short of where the free run pushed it

@@ -1783,7 +1783,8 @@ void kaf_ctrl_step(KafController *c, const KafCtrlInputs *in, KafCtrlOutputs *ou
             }
             u = c->kp[j] * e + c->ki[j] * c->integ[j];
             if (c->tl_on[j]) {
-                c->tl_act[j] = u > vhi || u < vlo;
+                /* the limit's bound acts (not the supply's saturation) */
+                c->tl_act[j] = (u > vhi && vhi < vmax) || (u < vlo && vlo > -vmax);
                 tl_hit |= c->tl_act[j];
             }
             u = u > vhi ? vhi : (u < vlo ? vlo : u);
