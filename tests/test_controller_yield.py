@@ -156,6 +156,24 @@ def test_yield_on_that_never_triggers_changes_nothing(case):
     assert _digest(high, preset, seconds) == json.loads(FIXTURE.read_text())[case]
 
 
+def test_the_pi_saturating_at_the_supply_is_no_torque_limit_action():
+    """A stiff theta loop saturates at the supply voltage; torque limits far above anything reached (and
+    thresholds at their maximum) leave every tick as with the feature off: saturation is not the limit
+    holding a patient (it would count towards a yield)."""
+    params = {"n_cycles": 1, "kp_theta": 1e4, "kp_alpha": 1e4}
+    core = ControllerCore({**TOY, **params})
+    plant = MotorPlant(core.params)
+    sat = 0
+    for _ in range(12000):
+        out = core.step(*plant.sensors())
+        plant.advance(out["pwm"], 1e-3)
+        sat += abs(out["voltage"][THETA]) == cp.DEFAULTS["supply_voltage"]
+    assert sat > 100
+    high = {**params, "yield_enable": 1, **{f"yield_threshold_{m}": 1e4 for m in cp.MOTORS},
+            **{f"torque_limit_{m}": 1e4 for m in cp.MOTORS}}
+    assert _digest(high, None, 27.0) == _digest(params, None, 27.0)
+
+
 # ---------------------------------------------------------------------------------------------
 # the derived bound: what the tolerances can fake
 def test_the_threshold_must_exceed_what_the_tolerances_can_fake():
