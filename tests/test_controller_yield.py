@@ -255,6 +255,18 @@ def test_no_yield_below_the_threshold_or_shorter_than_yield_time(torque, t1, why
         assert r.max() > YIELD["yield_threshold_theta"]
 
 
+def test_a_resistance_is_not_learned_into_the_template():
+    """4 N m for 150 ms in cycle 1 (shorter than yield_time: no yield). The bins it acted in are not
+    recorded, so in cycle 2, where the leg is passive again at that phase, the estimate stays ~0 there
+    (a learned patient would read as a negative resistance, and mask the next one)."""
+    outs, _, t = session({**YIELD, "n_cycles": 3}, 52.0, resist(4.0, 29.0, 29.15))
+    r = col(outs, "resistance", THETA)
+    assert r[(t > 29.0) & (t < 29.4)].max() > YIELD["yield_threshold_theta"]
+    assert col(outs, "yields")[-1] == 0
+    same_phase = (t > 48.9) & (t < 49.6)
+    assert np.abs(r[same_phase]).max() < 1.0
+
+
 def test_repeated_yields_in_one_cycle_end_the_session_softly():
     """A patient resisting every motion of the knee from 29 s: three yields in cycle 1, the third is the
     soft stop: the reference holds, the PWM ramps down linearly to 0 over yield_stop_time, PATIENT_STOP
