@@ -203,6 +203,29 @@ def _yield_ticks(outs):
     return np.flatnonzero(np.diff(np.concatenate([[0], y])) > 0)
 
 
+def gravity_leg(t, q, w):
+    """A passive leg whose torque changes along the ramp like the shank's and the foot's weight (N m)."""
+    return [-8.6 * math.sin(q[0]), -1.0 * math.sin(q[1]), -3.0 * math.cos(q[2])]
+
+
+@pytest.mark.parametrize("preset", [None, "experiment"])
+@pytest.mark.parametrize("kt_scale, r_scale", [(1.0, 1.0), (cp.DEFAULTS["model_kt_max"], cp.DEFAULTS["model_r_min"]),
+                                               (cp.DEFAULTS["model_kt_min"], cp.DEFAULTS["model_r_max"])])
+def test_a_passive_leg_never_yields_at_the_derived_thresholds(preset, kt_scale, r_scale):
+    """Three cycles of a passive leg (a weight-like torque along the ramps), both gain sets, the motor's Kt
+    and R corners, at the default thresholds (the tolerance model's bound): the estimate's own excursions
+    (the isokinetic ramp's start, the PI's count steps) stay shorter than yield_time: no yield."""
+    outs, _, t = session({"yield_enable": 1, "n_cycles": 3}, 66.0, gravity_leg, preset=preset,
+                         kt_scale=kt_scale, r_scale=r_scale)
+    assert col(outs, "yields")[-1] == 0
+    assert not has(outs, "YIELDING").any() and not has(outs, "TRIPPED").any()
+    n_y = round(cp.DEFAULTS["yield_time"] / 1e-3)
+    for j, m in enumerate(cp.MOTORS):
+        r = col(outs, "resistance", j)
+        assert (r[t > CYCLE1 + 0.1] != 0).mean() > 0.5            # it was estimated from cycle 1 on
+        assert runs_above(r, cp.DEFAULTS[f"yield_threshold_{m}"])[0].max(initial=0) < n_y // 2
+
+
 @pytest.mark.parametrize("action", [0, 1])
 def test_a_resisting_patient_is_estimated_and_the_cpm_yields(action):
     """4 N m against the knee's motion from 29 s (cycle 1, ramp A->B) for 1.2 s (it ends before the yield does): the estimate reads the
