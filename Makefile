@@ -74,3 +74,10 @@ pil-report: $(STAMP) system-deps
 
 clean:
 	rm -rf build $(VENV)
+
+# issue 21: mutation testing (docs/testing.md): mutmut over the pure-Python modules, our one-token
+# mutator over the C core; each row against the tests that cover it, cached between runs
+# (build/mutation/), niced; writes the scores and the survivors into docs/testing.md. Hours.
+.PHONY: mutation-report
+mutation-report: $(STAMP)
+	$(BIN)/python benchmarks/mutation_report.py --jobs 2 --write-docs

@@ -88,6 +88,19 @@ _RESULTS = "python benchmarks/results_table.py --write-docs"
 #: the safety Monte Carlo's figures: everything a session depends on, and the driver
 _SAFETY_INPUTS = _SESSION + ("benchmarks/safety_mc.py",)
 _COSIM = "python benchmarks/bench_cosim.py --write-docs"
+
+
+def _mutation_inputs() -> tuple[str, ...]:
+    """The mutated modules, the tests that judge them, the explanations and the drivers."""
+    if str(REPO / "benchmarks") not in sys.path:
+        sys.path.insert(0, str(REPO / "benchmarks"))
+    import mutation_report as mr
+    rows = mr.PY_MODULES + mr.C_FILES
+    return tuple(sorted({r.path for r in rows} | {t.split("::")[0] for r in rows for t in r.tests})) + (
+        "tests/mutation/equivalent.toml", "benchmarks/mutation_report.py", "benchmarks/c_mutator.py")
+
+
+_MUTATION_INPUTS = _mutation_inputs()
 BLOCKS: tuple[Block, ...] = (
     Block("axis-seeds", "docs/kinematics.md", "python benchmarks/axis_seeds.py --write-docs", "pinned",
           _DESIGN + ("benchmarks/axis_seeds.py",)),
@@ -136,6 +149,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("safety-corners", "docs/safety.md", "make safety-report", "pinned", _SAFETY_INPUTS),
     Block("safety-bias-scan", "docs/safety.md", "make safety-report", "pinned",
           _SAFETY_INPUTS + ("scenarios/safety-faults.toml",)),
+    # issue 21: mutation scores per module and the surviving mutants (benchmarks/mutation_report.py);
+    # pinned: deterministic for given sources and tests, hours to render
+    Block("mutation-report", "docs/testing.md", "make mutation-report", "pinned", _MUTATION_INPUTS),
 )
 
 
