@@ -22,6 +22,8 @@ ever reused by another.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import os
 import random
 import re
@@ -29,6 +31,7 @@ import shutil
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
@@ -36,7 +39,7 @@ from pathlib import Path
 
 _TOKEN = re.compile(r"""
     (?P<skip>/\*.*?\*/ | //[^\n]* | "(?:\\.|[^"\\\n])*" | '(?:\\.|[^'\\\n])*' | ^[ \t]*\#(?:\\\n|[^\n])*)
-  | (?P<num>(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?[fFuUlL]*|0[xX][0-9a-fA-F]+[uUlL]*)
+  | (?P<num>0[xX][0-9a-fA-F]+[uUlL]*|(?:\d+\.\d*|\.\d+|\d+)(?:[eE][+-]?\d+)?[fFuUlL]*)
   | (?P<id>[A-Za-z_]\w*)
   | (?P<op>\+\+|--|\+=|-=|\*=|/=|<<=|>>=|<<|>>|<=|>=|==|!=|&&|\|\||->|[-+*/<>=!&|^~%?:;,.(){}\[\]])
   | (?P<ws>\s+)
@@ -209,16 +212,31 @@ def run_row(row, jobs: int, *, stage_maker, staged_path, build: Path, nice: int)
     incs = sorted({h.parent for h in (stages[0] / "kafsim").rglob("*.h")})
     check_syntax = _compiles(stages[0] / rel, incs)
     results: list[dict | None] = [None] * len(chosen)
+    # per-mutant results, kept between runs: a mutant of the same source is not run again when it
+    # was killed, or when it survived and the tests are unchanged (new tests re-check survivors)
+    memo_path = build / f"{row.id}-mutants.json"
+    memo = json.loads(memo_path.read_text()) if memo_path.exists() else {}
+    src_sha = hashlib.sha256(source.encode()).hexdigest()
+    tests_sha = hashlib.sha256(b"".join((repo / t).read_bytes() for t in row.tests) + row.k.encode()).hexdigest()
+    lock = threading.Lock()
 
     def worker(w: int):
         st = stages[w]
         target = st / rel
         for i in range(w, len(chosen), jobs):
             m = chosen[i]
+            old = memo.get(m.ident())
+            if old and old["src"] == src_sha and (old["result"]["status"] in ("killed", "timeout", "invalid")
+                                                   or old["tests"] == tests_sha):
+                results[i] = old["result"]
+                continue
             target.write_text(m.apply(source))
             if check_syntax and not _compiles(target, [st / p.relative_to(stages[0])
                                                        for p in incs]):
                 results[i] = {"name": m.ident(), "status": "invalid", "kind": m.kind, "line": m.line}
+                with lock:
+                    memo[m.ident()] = {"src": src_sha, "tests": tests_sha, "result": results[i]}
+                print(f"[mutation] {row.id} {i + 1}/{len(chosen)} {m.ident()}: invalid (does not compile)", flush=True)
                 continue
             with tempfile.TemporaryDirectory(prefix="kafsim-mut-") as cache:
                 status, dt = _pytest(st, _selection(row), Path(cache), timeout, nice)
@@ -226,6 +244,9 @@ def run_row(row, jobs: int, *, stage_maker, staged_path, build: Path, nice: int)
                           "function": _function_at(source, m.start),
                           "removed": _line_text(source, m.start),
                           "added": _line_text(m.apply(source), m.start), "seconds": round(dt, 1)}
+            with lock:
+                memo[m.ident()] = {"src": src_sha, "tests": tests_sha, "result": results[i]}
+                memo_path.write_text(json.dumps(memo, indent=0))
             print(f"[mutation] {row.id} {i + 1}/{len(chosen)} {m.ident()}: {status} ({dt:.0f} s)", flush=True)
         target.write_text(source)
 

@@ -140,6 +140,21 @@ def make_stage(stage: Path) -> None:
     for name in ("README.md", "Makefile", "LICENSE"):
         if (REPO / name).exists():
             shutil.copy2(REPO / name, stage / name)
+    link_repo_folders(stage / "kafsim")
+
+
+#: folders beside the packages that package code finds from its own path (the repository root is
+#: ``Path(__file__).parents[N]``; in the installed layout that is ``kafsim/``)
+_BESIDE = ("docs", "benchmarks", "tests", "examples", "README.md")
+
+
+def link_repo_folders(pkg_root: Path) -> None:
+    """Symlinks ``pkg_root/docs -> ../docs`` etc., so that those lookups find the same files."""
+    pkg_root.mkdir(parents=True, exist_ok=True)
+    for name in _BESIDE:
+        link = pkg_root / name
+        if not link.exists() and not link.is_symlink():
+            link.symlink_to(Path("..") / name)
 
 
 def _toml_list(xs) -> str:
@@ -264,6 +279,7 @@ def run_python_row(row: Row, jobs: int) -> dict:
     env["KAFSIM_CACHE"] = str(stage / ".kcache")
     env.pop("PYTHONPATH", None)
     target = staged_path(row.path)
+    link_repo_folders(stage / "mutants" / "kafsim")  # mutmut's copy does not descend into symlinks
     _forget_survivors(stage, stage / "mutants" / (target + ".meta"), row)
     cap = row.cap or PY_CAP
     mutants, population = run_mutmut(stage, target, jobs, env, BUILD / f"{row.id}.log", cap=cap, seed=row.seed)

@@ -405,3 +405,63 @@ def test_a_session_without_trip_has_trip_null(short_session):
     s = summarise(short_session)
     assert s["trip"] is None and s["outcome"] == "completed" and s["stop_reason"] == "duration reached"
     assert s["faults"] == []
+
+
+# ------------------------------------------------------------------ mutation survivors (issue 21, docs/testing.md)
+@pytest.mark.parametrize("text,message", [
+    ('[[expect]]\nmetric = "steps"\nlt = 1\nfoo = 2',
+     "expect[0].foo = 2 is not allowed: a key of a metric assessment (metric, lt, le, gt, ge, equals, tol) "
+     "(unknown key)"),
+    ("[[expect]]\nlt = 1", "expect[0] = {'lt': 1} is not allowed: exactly one of metric, outcome, event, baseline "
+                           "(none given)"),
+    ('[[expect]]\nmetric = "steps"',
+     "expect[0] = 'steps' is not allowed: a metric with one or two of lt, le, gt, ge, or equals (no bound given)"),
+    (FAULT + '[[expect]]\nevent = "x"\nwithin_ms_of_fault = -1',
+     "expect[0].within_ms_of_fault = -1 is not allowed: >= 0"),
+    ('[[expect]]\nevent = "x"\nwithin_ms_of_fault = 5',
+     "expect[0].within_ms_of_fault = 5 is not allowed: only in a scenario with [[faults]] (there is no fault to "
+     "measure from)"),
+])
+def test_bad_expectations_give_the_whole_message(text, message):
+    """The whole line a user reads: the key path, the value, the allowed values, the note."""
+    with pytest.raises(InputError) as e:
+        _sc(text)
+    assert str(e.value) == message
+
+
+def test_an_expect_that_is_not_an_array_of_tables_names_its_value():
+    with pytest.raises(InputError) as e:
+        parse_scenario("expect = 5\n" + BASE, "t")
+    assert str(e.value) == "expect = 5 is not allowed: an array of tables [[expect]]"
+
+
+def test_verdicts_carry_the_measured_value_and_the_assessment_its_path():
+    trip = {"t": 12.047, "cause": "encoder stuck", "joint": "theta", "after_fault_s": 0.047}
+    (eq,) = _sc('[[expect]]\nmetric = "steps"\nequals = 2000\ntol = 0').expect
+    assert eq.path == "expect[0]" and eq.evaluate(_summary()).value == 2000
+    (o,) = _sc('[[expect]]\noutcome = "completed"').expect
+    v = o.evaluate(_summary(outcome="safety_trip", trip=trip))
+    assert not v.passed and v.value == "safety_trip"
+    # a failing trip metric with a trip: its message does not claim there was none
+    (m,) = _sc('[[expect]]\nmetric = "trip.t"\nlt = 0.1').expect
+    v = m.evaluate(_summary(trip=trip))
+    assert (v.passed, v.message, v.value) == (False, "trip.t = 12.05 is not < 0.1", 12.047)
+
+
+def test_event_assessments_describe_their_window_and_give_the_time_to_the_bounds_digits():
+    (a,) = _sc('[[expect]]\nevent = "safety trip"\nwithin_ms_of_fault = 50', BASE + FAULT).expect
+    assert a.describe() == 'event "safety trip" within 50 ms of the first fault'
+    (b,) = _sc('[[expect]]\nevent = "safety trip"').expect
+    assert b.describe() == 'event "safety trip"'
+    # 50.0000000001 ms reads as the bound (50.00) unless it gets the digits that tell them apart
+    v = a.evaluate(_events((1.0, "fault injected: theta encoder stuck"), (1.05 + 1e-13, "safety trip: x")))
+    assert v.message == 'event "safety trip" at 1.050 s is 50.0000000001 ms after the first fault (1.000 s)'
+    early = a.evaluate(_events((0.5, "safety trip: x"), (1.0, "fault injected: theta encoder stuck")))
+    assert early.value == pytest.approx(-500.0)
+
+
+def test_an_unknown_signal_topic_is_named_in_the_key_error():
+    from kafsim.orchestrator.assessments import signal_columns
+    with pytest.raises(KeyError) as e:
+        signal_columns("/motors/nope.x")
+    assert e.value.args == ("/motors/nope",)

@@ -329,3 +329,24 @@ def test_float32_precision_is_as_documented():
     err = np.abs(x.astype(np.float32).astype(float) - x)
     assert err.max() < 2.4e-7
     assert np.all(err <= np.abs(x) * 2.0**-24 + 1e-45)
+
+
+# ------------------------------------------------------------------ mutation survivors (issue 21, docs/testing.md)
+def _crc16_bitwise(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE bit by bit from its definition (polynomial 0x1021, MSB first), no table."""
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+            crc &= 0xFFFF
+    return crc
+
+
+def test_every_entry_of_the_crc_tables_matches_the_polynomial():
+    """One byte from the 0xFFFF start indexes the table at 0xFF ^ byte: the 256 bytes read every
+    entry of the C table (and of Python's), each against the bitwise definition."""
+    lib = proto_library()
+    for b in range(256):
+        want = _crc16_bitwise(bytes([b]))
+        assert lib.kaf_crc16(bytes([b]), 1, 0xFFFF) == want, b
+        assert P.crc16(bytes([b])) == want, b

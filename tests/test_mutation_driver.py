@@ -89,7 +89,7 @@ C_SRC = '''\
 /* a comment: a + b < c */
 static const char *s = "x + 1 < 2";
 int f(int a, int b) {
-    int v[4];
+    int v[4] = {0x1F, 0, 0, 0};
     v[2] = a + b * 3;  // c++ comment with a - b
     if (a <= b && b != 0) return -a;
     return v[2] > 1.5 ? 1 : 0;
@@ -105,7 +105,7 @@ def test_c_mutator_makes_one_token_mutants_outside_comments_strings_and_directiv
     assert (7, "logic", "&&", "||") in got
     assert (8, "compare", ">", ">=") in got and (8, "constant", "1.5", "3.0") in got
     assert (6, "index", "2", "3") in got and (6, "index", "2", "1") in got
-    assert (6, "constant", "3", "4") in got
+    assert (6, "constant", "3", "4") in got and (5, "constant", "0x1F", "0x20") in got
     assert not any(m.line in (1, 2, 3) for m in ms)          # directive, comment, string
     assert not any(m.line == 7 and m.original == "-" for m in ms)  # the unary minus of -a
     for m in ms:  # every mutant changes exactly one token
