@@ -465,3 +465,34 @@ def test_an_unknown_signal_topic_is_named_in_the_key_error():
     with pytest.raises(KeyError) as e:
         signal_columns("/motors/nope.x")
     assert e.value.args == ("/motors/nope",)
+
+
+def test_a_baseline_is_a_ros2_mcap_and_the_tube_allows_one_baseline_step_at_the_end(tmp_path, short_session):
+    from mcap.reader import make_reader
+    a = _tube_assessment(tmp_path, short_session, 1e-9)
+    with open(a.file, "rb") as f:
+        r = make_reader(f)
+        summary = r.get_summary()
+        assert r.get_header().profile == "ros2"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    n = short_session.log.n
+    t, rows = short_session.log.t_ns[:n], short_session.log.data[:n]
+    # the baseline of all but the last tick: the run's last tick is one baseline step beyond it
+    write_baseline(a.file, t[:-1], rows[:-1], list(a.signals), {"scenario": "t"})
+    short = dataclasses.replace(a, data=read_baseline(a.file))
+    assert short.evaluate({}, (t, rows)).passed
+    write_baseline(a.file, t[:-2], rows[:-2], list(a.signals), {"scenario": "t"})
+    v = dataclasses.replace(a, data=read_baseline(a.file)).evaluate({}, (t, rows))
+    assert not v.passed and "the run goes on to 2.999 s, the baseline ends at 2.997 s" in v.message
+
+
+def test_an_empty_run_and_a_missing_signal_fail_with_their_reason(tmp_path, short_session):
+    a = _tube_assessment(tmp_path, short_session, 1.0)
+    n = short_session.log.n
+    v = a.evaluate({}, (short_session.log.t_ns[:0], short_session.log.data[:0]))
+    assert not v.passed and v.message == ("/joint_states/measured.position: the run ends at 0.000 s, "
+                                          "the baseline at 2.999 s")
+    other = dataclasses.replace(a, signals=("/motors/current",))
+    v = other.evaluate({}, (short_session.log.t_ns[:n], short_session.log.data[:n]))
+    assert not v.passed and v.message == (f"/motors/current.data is not in the baseline {a.file} "
+                                          "(run kafsim test --update-baselines)")
