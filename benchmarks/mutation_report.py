@@ -64,20 +64,19 @@ class Row:
 #: hours per module. A deterministic sample of this many is run (0: all; the report says which).
 PY_CAP = 100
 
-#: the pure-Python modules under mutmut (issue 21, item 2). After the layering refactor of issue 20
-#: runner/suite live in kafsim/sessions/ and the tolerance model in fmus/controller/: update the paths.
+#: the pure-Python modules under mutmut (issue 21, item 2): a module that moves is one edit here.
 PY_MODULES: tuple[Row, ...] = (
     Row("assessments", "orchestrator/assessments.py", ("tests/test_assessments.py",)),
     Row("sweep", "orchestrator/sweep.py", ("tests/test_assessments.py", "tests/test_runner.py")),
-    Row("runner", "orchestrator/runner.py", ("tests/test_runner.py",)),
-    Row("suite", "orchestrator/suite.py", ("tests/test_runner.py",)),
+    Row("runner", "kafsim/sessions/runner.py", ("tests/test_runner.py",)),
+    Row("suite", "kafsim/sessions/suite.py", ("tests/test_runner.py",)),
     Row("recording-writer", "orchestrator/recording/writer.py",
         ("tests/test_recording_session.py", "tests/test_recording_cdr.py")),
     Row("recording-reader", "orchestrator/recording/reader.py",
         ("tests/test_recording_session.py", "tests/test_recording_crash.py")),
     Row("recording-recovery", "orchestrator/recording/recovery.py",
         ("tests/test_recording_crash.py", "tests/test_recording_session.py")),
-    Row("tolerance-model", "hw_bridge/firmware/tolerance_model.py", ("tests/test_safety.py",)),
+    Row("tolerance-model", "fmus/controller/tolerance_model.py", ("tests/test_safety.py",)),
     Row("python-controller", "fmus/controller/python_fmu.py", ("tests/test_python_controller.py",)),
     Row("protocol", "hw_bridge/protocol.py", ("tests/test_bridge_protocol.py",)),
 )
@@ -85,8 +84,8 @@ PY_MODULES: tuple[Row, ...] = (
 #: the C core under our own one-token mutator (benchmarks/c_mutator.py): a sample of ``cap``
 #: mutants per file, each compiled and run against the tests of its row.
 C_FILES: tuple[Row, ...] = (
-    Row("c-kaf_ctrl", "hw_bridge/firmware/core/kaf_ctrl.c", ("tests/test_controller_core.py",), cap=40),
-    Row("c-kaf_proto", "hw_bridge/firmware/core/kaf_proto.c", ("tests/test_bridge_protocol.py",), cap=40),
+    Row("c-kaf_ctrl", "fmus/controller/core/kaf_ctrl.c", ("tests/test_controller_core.py",), cap=40),
+    Row("c-kaf_proto", "hw_bridge/firmware/proto/kaf_proto.c", ("tests/test_bridge_protocol.py",), cap=40),
     # the timing tests of the emulator (kill within 100 ms, paced mode, watchdog) are left out: under load
     # they fail on a clean tree too, and a mutant must not be counted killed by the machine
     Row("c-kaf_link", "hw_bridge/link/kaf_link.c", ("tests/test_bridge_emulator.py",), cap=20,
