@@ -161,7 +161,7 @@ def sample(mutants: list[Mutant], cap: int, seed: int) -> list[Mutant]:
 def _pytest(stage: Path, tests, cache: Path, timeout: float, nice: int) -> tuple[str, float]:
     env = dict(os.environ)
     env["KAFSIM_CACHE"] = str(cache)
-    env.pop("PYTHONPATH", None)
+    env["PYTHONPATH"] = str(stage)  # a CLI subprocess started in another folder imports the stage too
     cmd = ["nice", "-n", str(nice), sys.executable, "-m", "pytest", "-q", "-x", "-p", "no:cacheprovider",
            "-p", "no:randomly", *tests]
     t0 = time.monotonic()

@@ -85,7 +85,8 @@ PY_MODULES: tuple[Row, ...] = (
 #: mutants per file, each compiled and run against the tests of its row.
 C_FILES: tuple[Row, ...] = (
     Row("c-kaf_ctrl", "fmus/controller/core/kaf_ctrl.c", ("tests/test_controller_core.py",), cap=40),
-    Row("c-kaf_proto", "hw_bridge/firmware/proto/kaf_proto.c", ("tests/test_bridge_protocol.py",), cap=40),
+    Row("c-kaf_proto", "hw_bridge/firmware/proto/kaf_proto.c",
+        ("tests/test_bridge_protocol.py", "tests/test_protocol_conformance.py"), cap=40),
     # the timing tests of the emulator (kill within 100 ms, paced mode, watchdog) are left out: under load
     # they fail on a clean tree too, and a mutant must not be counted killed by the machine
     Row("c-kaf_link", "hw_bridge/link/kaf_link.c", ("tests/test_bridge_emulator.py",), cap=20,
@@ -242,8 +243,9 @@ def run_mutmut(stage: Path, target: str, jobs: int, env: dict, log: Path, cap: i
     else:
         proc = _mutmut(stage, "run", "--max-children", str(jobs), env=env)
         log.write_text(proc.stdout + "\n--- stderr\n" + proc.stderr)
-    if not meta.exists():
-        raise SystemExit(f"{target}: mutmut wrote no results (see {log}):\n" + proc.stdout[-2000:] + proc.stderr[-2000:])
+    if not meta.exists() or "failed to collect stats" in log.read_text() or "Failed to run clean test" in log.read_text():
+        raise SystemExit(f"{target}: mutmut could not run the tests on the clean copy (see {log}):\n"
+                         + log.read_text()[-3000:])
     allcodes = json.loads(meta.read_text())["exit_code_by_key"]
     population = len(allcodes)
     codes = {n: allcodes[n] for n in (chosen if cap else allcodes)}
@@ -276,7 +278,8 @@ def run_python_row(row: Row, jobs: int) -> dict:
     write_stage_config(stage, row)
     env = dict(os.environ)
     env["KAFSIM_CACHE"] = str(stage / ".kcache")
-    env.pop("PYTHONPATH", None)
+    # tests that run the CLI as a subprocess from another folder import the mutated copy too
+    env["PYTHONPATH"] = str(stage / "mutants")
     target = staged_path(row.path)
     link_repo_folders(stage / "mutants" / "kafsim")  # mutmut's copy does not descend into symlinks
     _forget_survivors(stage, stage / "mutants" / (target + ".meta"), row)
@@ -410,6 +413,8 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2, help="mutants run in parallel (default 2)")
     ap.add_argument("--force", action="store_true", help="ignore the cache")
     ap.add_argument("--full", action="store_true", help="every mutant of the Python modules, not a sample")
+    ap.add_argument("--cached", action="store_true",
+                    help="run nothing: the report from the cached results (rows without one: 'not run')")
     ap.add_argument("--write-docs", action="store_true",
                     help="write the block of docs/testing.md (every row: run now, cached, or 'not run')")
     args = ap.parse_args(argv)
@@ -420,7 +425,7 @@ def main(argv=None) -> int:
     unknown = set(args.only or ()) - {r.id for r in all_rows}
     if unknown:
         raise SystemExit(f"--only: no row {sorted(unknown)}; rows: {', '.join(r.id for r in all_rows)}")
-    rows = [r for r in all_rows if not args.only or r.id in args.only]
+    rows = [] if args.cached else [r for r in all_rows if not args.only or r.id in args.only]
     results = {}
     for r in rows:
         print(f"[mutation] {r.id}: {r.path} ...", flush=True)
@@ -429,14 +434,15 @@ def main(argv=None) -> int:
         print(f"[mutation] {r.id}: {s['killed']}/{s['n']} killed, {len(s['explained'])} equivalent, "
               f"{len(s['open'])} open ({100 * s['score_eq']:.1f} %)", flush=True)
         results[r.id] = res
-    if args.write_docs:
+    if args.write_docs or args.cached:
         shown = [results.get(r.id) or cached(r) or {"id": r.id, "path": r.path, "mutants": None} for r in all_rows]
         body = render(shown)
+    else:
+        body = render(list(results.values()))
+    if args.write_docs:
         sys.path.insert(0, str(REPO / "benchmarks"))
         import docblocks  # noqa: PLC0415
         docblocks.write_block("mutation-report", body)
-    else:
-        body = render(list(results.values()))
     print(body)
     return 0
 
