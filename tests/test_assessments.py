@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -553,3 +554,26 @@ def test_an_empty_run_and_a_missing_signal_fail_with_their_reason(tmp_path, shor
     v = other.evaluate({}, (short_session.log.t_ns[:n], short_session.log.data[:n]))
     assert not v.passed and v.message == (f"/motors/current.data is not in the baseline {a.file} "
                                           "(run kafsim test --update-baselines)")
+
+
+def test_a_baseline_file_is_named_per_case_and_subject():
+    sc = parse_scenario(SWEEP + '[[expect]]\nbaseline = "b/c{case}_s{subject}_{controller.kp_theta}.mcap"\n'
+                                'signals = ["/motors/duty"]\n', "t")
+    (a,) = [e for e in sc.expect if e.kind == "baseline"]
+    cases = expand(sc)
+    c = cases[5]
+    assert a.file_for(c) == Path(".") / f"b/c5_s{c.params['subject']}_{c.params['controller.kp_theta']:g}.mcap"
+
+
+def test_any_mcap_reads_as_a_baseline_without_kafsim_metadata(tmp_path):
+    from mcap.writer import Writer
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="another tool")
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/other", "json", sid)
+        w.add_message(cid, log_time=0, data=b"{}", publish_time=0)
+        w.finish()
+    b = read_baseline(path)
+    assert b.metadata == {} and b.signals == {}
