@@ -67,9 +67,11 @@ PY_CAP = 100
 #: the pure-Python modules under mutmut (issue 21, item 2): a module that moves is one edit here.
 PY_MODULES: tuple[Row, ...] = (
     Row("assessments", "orchestrator/assessments.py", ("tests/test_assessments.py",)),
-    Row("sweep", "orchestrator/sweep.py", ("tests/test_assessments.py", "tests/test_runner.py")),
-    Row("runner", "kafsim/sessions/runner.py", ("tests/test_runner.py",)),
-    Row("suite", "kafsim/sessions/suite.py", ("tests/test_runner.py",)),
+    # test_ctrl_c_cancels_...: Ctrl-C after the first rows; on a loaded machine all rows are done
+    # before it lands and the clean run fails: not a judge of a mutant
+    Row("sweep", "orchestrator/sweep.py", ("tests/test_assessments.py", "tests/test_runner.py"), k="not ctrl_c"),
+    Row("runner", "kafsim/sessions/runner.py", ("tests/test_runner.py",), k="not ctrl_c"),
+    Row("suite", "kafsim/sessions/suite.py", ("tests/test_runner.py",), k="not ctrl_c"),
     Row("recording-writer", "orchestrator/recording/writer.py",
         ("tests/test_recording_session.py", "tests/test_recording_cdr.py")),
     Row("recording-reader", "orchestrator/recording/reader.py",
@@ -427,9 +429,15 @@ def main(argv=None) -> int:
         raise SystemExit(f"--only: no row {sorted(unknown)}; rows: {', '.join(r.id for r in all_rows)}")
     rows = [] if args.cached else [r for r in all_rows if not args.only or r.id in args.only]
     results = {}
+    failed = False
     for r in rows:
         print(f"[mutation] {r.id}: {r.path} ...", flush=True)
-        res = run_row(r, args.jobs, force=args.force)
+        try:
+            res = run_row(r, args.jobs, force=args.force)
+        except SystemExit as e:  # one row that cannot run does not stop the others
+            print(f"[mutation] {r.id}: not run: {e}", flush=True)
+            failed = True
+            continue
         s = score(res, load_equivalent())
         print(f"[mutation] {r.id}: {s['killed']}/{s['n']} killed, {len(s['explained'])} equivalent, "
               f"{len(s['open'])} open ({100 * s['score_eq']:.1f} %)", flush=True)
@@ -444,7 +452,7 @@ def main(argv=None) -> int:
         import docblocks  # noqa: PLC0415
         docblocks.write_block("mutation-report", body)
     print(body)
-    return 0
+    return 1 if failed else 0
 
 
 if __name__ == "__main__":
