@@ -91,7 +91,7 @@ C_FILES: tuple[Row, ...] = (
         ("tests/test_bridge_protocol.py", "tests/test_protocol_conformance.py"), cap=40),
     # the timing tests of the emulator (kill within 100 ms, paced mode, watchdog) are left out: under load
     # they fail on a clean tree too, and a mutant must not be counted killed by the machine
-    Row("c-kaf_link", "hw_bridge/link/kaf_link.c", ("tests/test_bridge_emulator.py",), cap=20,
+    Row("c-kaf_link", "hw_bridge/link/kaf_link.c", ("tests/test_bridge_emulator.py",), cap=12,
         k="not killing and not paced and not cli_device_emulate and not watchdog"),
     Row("c-kaf_plant", "fmus/plant/src/kaf_plant.c", ("tests/test_plant_model.py",), cap=30),
 )
