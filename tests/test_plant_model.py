@@ -269,3 +269,33 @@ def test_bad_parameters_name_the_field(kwargs, field):
     with pytest.raises(InputError, match=field.replace(".", r"\.")) as exc:
         plant_parameters(**kwargs)
     assert exc.value.field == field
+
+
+# ------------------------------------------------------------------ mutation survivors (issue 21, docs/testing.md)
+def test_the_subject_presets_are_the_papers_three_subjects():
+    """Paper sec. 4.2: 45 kg / 1.5 m, 65 kg / 1.7 m, 85 kg / 1.9 m (the table in kaf_plant.c)."""
+    assert {k: tuple(v) for k, v in SUBJECT_PRESETS.items()} == {1: (45.0, 1.5), 2: (65.0, 1.7), 3: (85.0, 1.9)}
+
+
+@pytest.mark.parametrize("h", [1e-4, 1e-3, 3e-3])
+def test_locked_rotor_current_is_exact_for_steps_beyond_the_armature_time_constant(h):
+    """The exponential integrator is exact for the armature's linear equation at any step: with
+    h R/L from below 1 to above it (both branches of phi_k), i(kh) = V/R (1 - exp(-kh R/L))."""
+    model = PlantModel(plant_parameters(2, overrides={"motor.theta.J": 1e9}))
+    m = model.params.motor[0]
+    V, x = 5.0, model.consistent_state([0, 0, 0, 0])
+    tau = m.L / m.R
+    for k in range(1, max(8, int(round(6 * tau / h))) + 1):
+        x = model.step(x, [V, 0.0, 0.0], h, 1)
+        assert x[8] == pytest.approx(V / m.R * (1 - math.exp(-k * h / tau)), rel=1e-6, abs=1e-9 * V / m.R), (h, k)
+
+
+def test_classical_rk4_and_the_exponential_integrator_agree_on_every_state():
+    model = PlantModel(plant_parameters(2))
+    x0 = model.consistent_state([0.6, 0.25, -0.3, 0.15], qd=[0.5, -0.4, 0.3, 0.2], currents=[0.5, 0.05, -0.2])
+    a, b = x0.copy(), x0.copy()
+    for _ in range(200):
+        a = model.step(a, [3.0, -1.0, 2.0], 1e-3, 8, method="etdrk4")
+        b = model.step(b, [3.0, -1.0, 2.0], 1e-3, 8, method="rk4")
+    assert np.all(np.abs(a - x0) > 1e-6)            # every state moved
+    np.testing.assert_allclose(b, a, rtol=1e-5, atol=1e-7)
