@@ -5,6 +5,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
 from pathlib import Path
 
 import numpy as np
@@ -577,3 +578,41 @@ def test_any_mcap_reads_as_a_baseline_without_kafsim_metadata(tmp_path):
         w.finish()
     b = read_baseline(path)
     assert b.metadata == {} and b.signals == {}
+
+
+def test_case_seeds_use_all_63_bits_and_cases_keep_the_scenarios_name_and_expectations():
+    seeds = [case_seed(s, i) for s in range(4) for i in range(64)]
+    assert all(0 <= x < 2**63 for x in seeds)
+    assert all(any(x >> b & 1 for x in seeds) for b in range(63))   # no bit position stuck at 0
+    sc = parse_scenario(SWEEP + '[[expect]]\noutcome = "completed"\n', "t")
+    for c in expand(sc)[:3]:
+        assert c.scenario.name == "t" and c.scenario.expect == sc.expect and len(sc.expect) == 1
+    plain = parse_scenario(BASE, "t")
+    assert case_of(plain, 0).scenario is plain
+
+
+def test_a_monte_carlo_sweep_keeps_a_noise_seed_the_scenario_sets():
+    """docs/cosimulation.md: the case seed seeds the ADC noise unless the scenario sets that key."""
+    mc = '[sweep.monte_carlo]\nn = 2\nseed = 1\n"controller.kp_theta" = { normal = [120.0, 5.0] }\n'
+    assert [c.scenario.quantisation.seed for c in expand(parse_scenario(BASE + "[quantisation]\nseed = 5\n" + mc,
+                                                                         "t"))] == [5, 5]
+    assert [c.scenario.quantisation.seed for c in expand(parse_scenario(BASE + mc, "t"))] == [case_seed(1, 0),
+                                                                                             case_seed(1, 1)]
+
+
+@pytest.mark.parametrize("text,message", [
+    ("sweep = 5\n" + BASE, "sweep = 5 is not allowed: a table [sweep]"),
+    (BASE + FAULT + "[sweep]\nmonte_carlo = 5\n", "sweep.monte_carlo = 5 is not allowed: a table [sweep.monte_carlo]"),
+    (BASE + FAULT + '[sweep]\n"faults[3].t_s" = [1.0]\n',
+     'sweep."faults[3].t_s" = 1.0 is not allowed: a key of an existing [[faults]] entry (the scenario has 1)'),
+    # a draw out of range: the case and each of its drawn values, "key=value" separated by ", "
+    (BASE + '[sweep.monte_carlo]\nn = 50\nseed = 1\n"controller.kp_theta" = { normal = [1.0, 5.0] }\n'
+            '"controller.ki_theta" = { normal = [100.0, 5.0] }\n',
+     r"controller\.kp_theta = -[\d.]+ is not allowed: >= 0 and <= 1e\+06 \(case \d+ of the sweep: "
+     r"controller\.kp_theta=-[\d.]+, controller\.ki_theta=[\d.]+\)"),
+])
+def test_bad_sweeps_give_the_whole_message(text, message):
+    with pytest.raises(InputError) as e:
+        expand(parse_scenario(text, "t"))
+    first = str(e.value).split("\n")[0]
+    assert first == message or message.startswith("controller") and re.fullmatch(message, first), first
