@@ -12,7 +12,7 @@ the source tree laid out as the installed package (``kafsim/orchestrator/...``, 
 package-dir table of pyproject.toml), because mutmut derives a mutant's module name from its path
 in the copy and imports the mutated copy from ``mutants/`` ahead of the editable install.
 Results are cached in build/mutation/cache, keyed by the sha256 of the module, its tests, the
-mutator's settings and this driver: an unchanged row is not run again.
+row's settings and :data:`DRIVER_VERSION`: an unchanged row is not run again.
 
 A surviving mutant is either killed by a new test or explained as equivalent in
 tests/mutation/equivalent.toml (module, function, the mutated line, the reason); the report merges
@@ -192,13 +192,18 @@ def write_stage_config(stage: Path, row: Row) -> None:
 # ----------------------------------------------------------------------------------------------
 # results, cache, explanations
 
+#: what makes the mutants of a row and judges them, besides the module and its tests: bump it when
+#: the stage, the mutmut settings or the C mutator's operators change (the report's code is not in
+#: the key, so a change of the table's layout does not throw away hours of results)
+DRIVER_VERSION = 1
+
+
 def row_digest(row: Row) -> str:
     h = hashlib.sha256()
-    for p in [row.path, *[t.split("::")[0] for t in row.tests], "benchmarks/mutation_report.py",
-              "benchmarks/c_mutator.py"]:
+    for p in [row.path, *[t.split("::")[0] for t in row.tests]]:
         f = REPO / p
         h.update(p.encode() + b"\0" + (f.read_bytes() if f.exists() else b"") + b"\0")
-    h.update(repr((row.cap, row.seed, row.k, row.extra, PY_CAP)).encode())
+    h.update(repr((row.cap, row.seed, row.k, row.extra, PY_CAP, DRIVER_VERSION)).encode())
     return h.hexdigest()[:16]
 
 
@@ -381,7 +386,11 @@ def render(results: list[dict], equivalents: list[dict] | None = None) -> str:
             lines.append(f"| {res['id']} | `{res['path']}` | not run for these sources | | | | | | |")
             continue
         s = score(res, equivalents)
-        sample = f" (sample of {s['n']}, seed {res['seed']}, of {res['population']})" if res.get("population") else ""
+        sample = ""
+        if res.get("population"):
+            drawn = res.get("sampled", s["n"])
+            sample = f" (sample of {drawn}, seed {res['seed']}, of {res['population']}"
+            sample += f"; {res['invalid']} did not compile)" if res.get("invalid") else ")"
         met = "yes" if s["score_eq"] >= TARGET and not s["open"] else ("score yes, survivors open"
                                                                         if s["score_eq"] >= TARGET else "no")
         lines.append(f"| {res['id']} | `{res['path']}`{sample} | {s['n']} | {s['killed']} | {len(s['explained'])} "
