@@ -351,3 +351,39 @@ def test_every_entry_of_the_crc_tables_matches_the_polynomial():
         want = _crc16_bitwise(bytes([b]))
         assert lib.kaf_crc16(bytes([b]), 1, 0xFFFF) == want, b
         assert P.crc16(bytes([b])) == want, b
+
+
+def test_an_error_reply_describes_the_request_and_the_code():
+    assert P.Error(seq=3, code=5, request=0x02, detail=40, text="index 40").describe() == \
+        "board refused CONFIG (parameter index): index 40"
+    assert P.Error(seq=3, code=2, request=0x03).describe() == "board refused START (length)"
+    assert P.Error(seq=3, code=200, request=0x7E).describe() == "board refused type 0x7e (code 200)"
+
+
+@pytest.mark.parametrize("make,field", [
+    (lambda: P.Hello(seq=1, layout_hash=-1), "layout_hash = -1"),
+    (lambda: P.Start(seq=1, flags=256), "flags = 256"),
+    (lambda: P.HelloReply(seq=1, pwm_applied=(0, 0)), "pwm_applied"),
+])
+def test_a_field_that_does_not_fit_is_named(make, field):
+    with pytest.raises(P.ProtocolError) as e:
+        make().pack()
+    assert str(e.value).startswith(field), str(e.value)
+
+
+def test_a_config_of_the_wrong_length_names_the_length_it_must_have():
+    good = P.Config(seq=1, entries=((0, 1.0), (1, 2.0))).pack()
+    with pytest.raises(P.ProtocolError) as e:
+        P.Config.unpack(good + b"\0")
+    assert str(e.value) == f"CONFIG with 2 entries must be {len(good)} bytes, not {len(good) + 1}"
+
+
+def test_integer_parameters_round_trip_through_config_and_config_messages_count_from_zero():
+    ints = [i for i, p in enumerate(P.PARAMS) if p.ctype != "double"]
+    assert ints
+    msg = P.Config(seq=9, entries=tuple((i, -7 - i) for i in ints))
+    back = P.decode_message(msg.pack())
+    assert back.entries == tuple((i, -7 - i) for i in ints)
+    assert all(isinstance(v, int) for _, v in back.entries)
+    name = P.PARAMS[ints[0]].name
+    assert [m.seq for m in P.config_messages({name: 1})] == [0]
