@@ -387,3 +387,35 @@ def test_integer_parameters_round_trip_through_config_and_config_messages_count_
     assert all(isinstance(v, int) for _, v in back.entries)
     name = P.PARAMS[ints[0]].name
     assert [m.seq for m in P.config_messages({name: 1})] == [0]
+
+
+def test_integer_fields_take_numpy_integers_and_the_int32_range_of_parameters():
+    s = P.Sensors(seq=1, tick=5, enc=tuple(np.int64(k) for k in (1, -2, 3, -4)), adc=(np.int32(7), 8, 9))
+    assert P.decode_message(s.pack()) == P.Sensors(seq=1, tick=5, enc=(1, -2, 3, -4), adc=(7, 8, 9))
+    i = next(i for i, p in enumerate(P.PARAMS) if p.ctype != "double")
+    assert P.decode_message(P.Config(seq=1, entries=((i, 2**31 - 1),)).pack()).entries == ((i, 2**31 - 1),)
+    with pytest.raises(P.ProtocolError, match=rf"^{P.PARAMS[i].name} = 2147483648 does not fit"):
+        P.Config(seq=1, entries=((i, 2**31),)).pack()
+    with pytest.raises(P.ProtocolError, match=r"^enc has 3 values, not 4$"):
+        P.Sensors(seq=1, tick=5, enc=(1, 2, 3), adc=(7, 8, 9)).pack()
+
+
+def test_error_replies_name_their_bad_fields_and_read_bad_utf8_text():
+    for kw, field in (({"seq": 256}, "seq = 256"), ({"detail": 70000}, "detail = 70000")):
+        with pytest.raises(P.ProtocolError) as e:
+            P.Error(**kw).pack()
+        assert str(e.value).startswith(field), str(e.value)
+    with pytest.raises(P.ProtocolError, match=r"^ERROR text of \d+ bytes: at most \d+$"):
+        P.Error(text="x" * P.MAX_PAYLOAD).pack()
+    raw = P.Error(seq=1, code=2, request=3, text="ok").pack()[:-2] + b"\xff\xfe"
+    assert P.Error.unpack(raw).text == "\ufffd\ufffd"
+    with pytest.raises(P.ProtocolError, match=r"^empty COBS block$"):
+        P.cobs_decode(b"")
+
+
+def test_the_frame_decoder_counts_the_bytes_it_was_fed():
+    d = P.FrameDecoder()
+    assert d.bytes_in == 0
+    frame = P.encode_frame(P.Hello(seq=1).pack())
+    d.feed(frame)
+    assert d.bytes_in == len(frame)
