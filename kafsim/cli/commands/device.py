@@ -1,11 +1,17 @@
 """``kafsim device``: the controller board on a serial port (real or emulated).
 
-    kafsim device ports                 list serial ports (the Due's native port is marked)
+    kafsim device ports                 list the serial ports pyserial finds, with USB ids; an Arduino
+                                        Due is marked (native port 2341:003e, programming port
+                                        2341:003d, both /dev/ttyACM*)
     kafsim device hello PORT            the board's HELLO: firmware, version, layout hash, tick
     kafsim device emulate [--target host|qemu]
                                         run the emulated board on a pty until Ctrl-C, SIGTERM or
                                         SIGHUP: the firmware built for this PC (host, default) or
                                         for the Due's Cortex-M3 in QEMU (qemu: processor in the loop)
+    kafsim device build --target due [--core PATH] [--out DIR]
+                                        compile and link the Due firmware against the Arduino SAM
+                                        core (--core or $KAFSIM_SAM_CORE): ELF, .bin for bossac, map,
+                                        sizes (docs/hil.md, "Build and flash the Due")
 
 The protocol is ``docs/protocol.md``; running against a real board, ``docs/hil.md``.
 """
@@ -16,7 +22,7 @@ import argparse
 import signal
 import sys
 
-__all__ = ["register", "DUE_USB_IDS"]
+__all__ = ["register", "DUE_USB_IDS", "DUE_HINT"]
 
 #: Arduino Due USB ids (vendor 0x2341): native port and programming port (16U2)
 DUE_USB_IDS = {(0x2341, 0x003E): "Arduino Due native USB port (use this one)",
@@ -29,7 +35,7 @@ _EMULATOR_BAUDS = (9600, 19200, 38400, 57600, 115200, 230400, 460800, 921600, 10
 
 
 def register(sub):
-    p = sub.add_parser("device", help="the controller board on a serial port: ports, hello, emulate",
+    p = sub.add_parser("device", help="the controller board on a serial port: ports, hello, emulate, build",
                        description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     dsub = p.add_subparsers(dest="device_command", metavar="SUBCOMMAND")
 
@@ -52,6 +58,14 @@ def register(sub):
     e.add_argument("--watchdog-ms", type=int, default=None,
                    help="default watchdog of the emulated board (ms; default 100; host target only)")
     e.set_defaults(func=run_emulate)
+
+    b = dsub.add_parser("build", help="compile and link the board firmware for the Arduino Due (ELF, .bin, map, "
+                                      "sizes)")
+    b.add_argument("--target", choices=("due",), default="due", help="the board (only due)")
+    b.add_argument("--core", metavar="PATH", default=None,
+                   help="folder of the Arduino SAM core (default: $KAFSIM_SAM_CORE)")
+    b.add_argument("--out", metavar="DIR", default="build/due", help="output folder (default build/due)")
+    b.set_defaults(func=run_build)
     p.set_defaults(func=lambda args: _no_subcommand(p))
 
 
@@ -60,18 +74,30 @@ def _no_subcommand(parser) -> int:
     return 2
 
 
+#: how an Arduino Due appears, printed by ``kafsim device ports`` (docs/hil.md)
+DUE_HINT = ("an Arduino Due appears as /dev/ttyACM<N> with USB id 2341:003e (its native USB port: the one "
+            "the bridge uses) or 2341:003d (its programming port); see docs/hil.md")
+
+
 def run_ports(args) -> int:
     from serial.tools import list_ports
 
     ports = sorted(list_ports.comports(), key=lambda p: p.device)
+    print("serial ports of this machine (pyserial's list: built-in UARTs /dev/ttyS*, USB serial "
+          "/dev/ttyUSB* and /dev/ttyACM*), with their USB id VID:PID where they have one:")
     if not ports:
-        print("no serial ports found (the emulated board: kafsim device emulate)")
-        return 0
+        print("  none found")
+    due = False
     for p in ports:
         note = DUE_USB_IDS.get((p.vid, p.pid), "")
-        desc = p.description if p.description and p.description != "n/a" else ""
-        hwid = p.hwid if p.hwid and p.hwid != "n/a" else ""
-        print("  ".join(x for x in (p.device, desc, hwid, f"<- {note}" if note else "") if x))
+        due = due or bool(note)
+        desc = p.description if p.description and p.description not in ("n/a", p.device, p.name) else ""
+        usb = f"USB {p.vid:04x}:{p.pid:04x}" if p.vid is not None and p.pid is not None else \
+            "no USB id (a built-in or virtual UART, not a board)"
+        print("  " + "  ".join(x for x in (p.device, desc, usb, f"<- {note}" if note else "") if x))
+    if not due:
+        print(f"no Arduino Due among them: {DUE_HINT}")
+    print("without a board: kafsim device emulate (the emulated board on a pty)")
     return 0
 
 
@@ -99,6 +125,24 @@ def run_hello(args) -> int:
           f"{s.watchdog_trips} watchdog trips, {s.late_ticks} late ticks")
     print(f"pwm applied:  {' '.join(map(str, h.pwm_applied))}")
     return 0 if same else 1
+
+
+def run_build(args) -> int:
+    from kafsim.hw_bridge import due_build as D
+
+    core = D.find_core(args.core)          # SamCoreMissing (exit 2) says what to get
+    why = D.missing_tools()
+    if why:
+        print(f"kafsim device build: {why}", file=sys.stderr)
+        return 1
+    b = D.build_due(core, args.out)
+    print(f"Due firmware ({D.BOARD}, {b.toolchain}; SAM core {b.core}):")
+    for what, path in (("ELF", b.elf), ("bin", b.bin), ("map", b.map)):
+        print(f"  {what:4s} {path}")
+    print(D.size_table(b))
+    print(f"flash it: stty -F /dev/ttyACM0 1200; bossac --port=ttyACM0 --usb-port=false -e -w -v -b {b.bin} -R   "
+          f"(the programming port; docs/hil.md)")
+    return 0
 
 
 def run_emulate(args) -> int:
