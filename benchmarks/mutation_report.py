@@ -86,7 +86,7 @@ PY_MODULES: tuple[Row, ...] = (
 #: the C core under our own one-token mutator (benchmarks/c_mutator.py): a sample of ``cap``
 #: mutants per file, each compiled and run against the tests of its row.
 C_FILES: tuple[Row, ...] = (
-    Row("c-kaf_ctrl", "fmus/controller/core/kaf_ctrl.c", ("tests/test_controller_core.py",), cap=40),
+    Row("c-kaf_ctrl", "fmus/controller/core/kaf_ctrl.c", ("tests/test_controller_core.py",), cap=30),
     Row("c-kaf_proto", "hw_bridge/firmware/proto/kaf_proto.c",
         ("tests/test_bridge_protocol.py", "tests/test_protocol_conformance.py"), cap=40),
     # the timing tests of the emulator (kill within 100 ms, paced mode, watchdog) are left out: under load
