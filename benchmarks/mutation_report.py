@@ -255,6 +255,9 @@ def run_mutmut(stage: Path, target: str, jobs: int, env: dict, log: Path, cap: i
         raise SystemExit(f"{target}: mutmut could not run the tests on the clean copy (see {log}):\n"
                          + log.read_text()[-3000:])
     allcodes = json.loads(meta.read_text())["exit_code_by_key"]
+    if "could not find any test case for any mutant" in log.read_text():
+        # mutmut stops before running anything when no selected test executed a mutated function
+        allcodes = {k: 33 if v is None else v for k, v in allcodes.items()}
     population = len(allcodes)
     codes = {n: allcodes[n] for n in (chosen if cap else allcodes)}
     # the status names and the diffs of the survivors, from mutmut itself (one process in the stage)
