@@ -88,6 +88,19 @@ _COSIM = "python benchmarks/bench_cosim.py --write-docs"
 _IDENTIFY = "python benchmarks/bench_identify.py --write-docs"
 #: the safety Monte Carlo's figures: the driver and the presets it sweeps
 _SAFETY_INPUTS = ("benchmarks/safety_mc.py", "scenarios/safety-tolerance.toml", "scenarios/safety-faults.toml")
+
+
+def _mutation_inputs() -> tuple[str, ...]:
+    """The mutated modules, the tests that judge them, the explanations and the drivers."""
+    if str(REPO / "benchmarks") not in sys.path:
+        sys.path.insert(0, str(REPO / "benchmarks"))
+    import mutation_report as mr
+    rows = mr.PY_MODULES + mr.C_FILES
+    return tuple(sorted({r.path for r in rows} | {t.split("::")[0] for r in rows for t in r.tests})) + (
+        "tests/mutation/equivalent.toml", "benchmarks/mutation_report.py", "benchmarks/c_mutator.py")
+
+
+_MUTATION_INPUTS = _mutation_inputs()
 BLOCKS: tuple[Block, ...] = (
     Block("axis-seeds", "docs/kinematics.md", "python benchmarks/axis_seeds.py --write-docs", "pinned",
           ("benchmarks/axis_seeds.py",)),
@@ -157,6 +170,9 @@ BLOCKS: tuple[Block, ...] = (
     Block("identify-speed", "docs/identification.md", _IDENTIFY, "measured", ("benchmarks/bench_identify.py",)),
     Block("tune-paper-sim", "docs/identification.md", "python benchmarks/tune_paper_sim.py --write-docs", "pinned",
           ("benchmarks/tune_paper_sim.py",)),
+    # issue 21: mutation scores per module and the surviving mutants (benchmarks/mutation_report.py);
+    # pinned: deterministic for given sources and tests, hours to render
+    Block("mutation-report", "docs/testing.md", "make mutation-report", "pinned", _MUTATION_INPUTS),
 )
 
 

@@ -5,6 +5,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import re
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -462,3 +464,155 @@ def test_a_session_without_trip_has_trip_null(short_session):
     s = summarise(short_session)
     assert s["trip"] is None and s["outcome"] == "completed" and s["stop_reason"] == "duration reached"
     assert s["faults"] == []
+
+
+# ------------------------------------------------------------------ mutation survivors (issue 21, docs/testing.md)
+@pytest.mark.parametrize("text,message", [
+    ('[[expect]]\nmetric = "steps"\nlt = 1\nfoo = 2',
+     "expect[0].foo = 2 is not allowed: a key of a metric assessment (metric, lt, le, gt, ge, equals, tol) "
+     "(unknown key)"),
+    ("[[expect]]\nlt = 1", "expect[0] = {'lt': 1} is not allowed: exactly one of metric, outcome, event, baseline "
+                           "(none given)"),
+    ('[[expect]]\nmetric = "steps"',
+     "expect[0] = 'steps' is not allowed: a metric with one or two of lt, le, gt, ge, or equals (no bound given)"),
+    (FAULT + '[[expect]]\nevent = "x"\nwithin_ms_of_fault = -1',
+     "expect[0].within_ms_of_fault = -1 is not allowed: >= 0"),
+    ('[[expect]]\nevent = "x"\nwithin_ms_of_fault = 5',
+     "expect[0].within_ms_of_fault = 5 is not allowed: only in a scenario with [[faults]] (there is no fault to "
+     "measure from)"),
+])
+def test_bad_expectations_give_the_whole_message(text, message):
+    """The whole line a user reads: the key path, the value, the allowed values, the note."""
+    with pytest.raises(InputError) as e:
+        _sc(text)
+    assert str(e.value) == message
+
+
+def test_an_expect_that_is_not_an_array_of_tables_names_its_value():
+    with pytest.raises(InputError) as e:
+        parse_scenario("expect = 5\n" + BASE, "t")
+    assert str(e.value) == "expect = 5 is not allowed: an array of tables [[expect]]"
+
+
+def test_verdicts_carry_the_measured_value_and_the_assessment_its_path():
+    trip = {"t": 12.047, "cause": "encoder stuck", "joint": "theta", "after_fault_s": 0.047}
+    (eq,) = _sc('[[expect]]\nmetric = "steps"\nequals = 2000\ntol = 0').expect
+    assert eq.path == "expect[0]" and eq.evaluate(_summary()).value == 2000
+    (o,) = _sc('[[expect]]\noutcome = "completed"').expect
+    v = o.evaluate(_summary(outcome="safety_trip", trip=trip))
+    assert not v.passed and v.value == "safety_trip"
+    # a failing trip metric with a trip: its message does not claim there was none
+    (m,) = _sc('[[expect]]\nmetric = "trip.t"\nlt = 0.1').expect
+    v = m.evaluate(_summary(trip=trip))
+    assert (v.passed, v.message, v.value) == (False, "trip.t = 12.05 is not < 0.1", 12.047)
+
+
+def test_event_assessments_describe_their_window_and_give_the_time_to_the_bounds_digits():
+    (a,) = _sc('[[expect]]\nevent = "safety trip"\nwithin_ms_of_fault = 50', BASE + FAULT).expect
+    assert a.describe() == 'event "safety trip" within 50 ms of the first fault'
+    (b,) = _sc('[[expect]]\nevent = "safety trip"').expect
+    assert b.describe() == 'event "safety trip"'
+    # 50.0000000001 ms reads as the bound (50.00) unless it gets the digits that tell them apart
+    v = a.evaluate(_events((1.0, "fault injected: theta encoder stuck"), (1.05 + 1e-13, "safety trip: x")))
+    assert v.message == 'event "safety trip" at 1.050 s is 50.0000000001 ms after the first fault (1.000 s)'
+    early = a.evaluate(_events((0.5, "safety trip: x"), (1.0, "fault injected: theta encoder stuck")))
+    assert early.value == pytest.approx(-500.0)
+
+
+def test_an_unknown_signal_topic_is_named_in_the_key_error():
+    from kafsim.orchestrator.assessments import signal_columns
+    with pytest.raises(KeyError) as e:
+        signal_columns("/motors/nope.x")
+    assert e.value.args == ("/motors/nope",)
+
+
+def test_a_baseline_is_a_ros2_mcap_and_the_tube_allows_one_baseline_step_at_the_end(tmp_path, short_session):
+    from mcap.reader import make_reader
+    a = _tube_assessment(tmp_path, short_session, 1e-9)
+    with open(a.file, "rb") as f:
+        r = make_reader(f)
+        summary = r.get_summary()
+        assert r.get_header().profile == "ros2"
+        assert {s.encoding for s in summary.schemas.values()} == {"ros2msg"}
+    n = short_session.log.n
+    t, rows = short_session.log.t_ns[:n], short_session.log.data[:n]
+    # the baseline of all but the last tick: the run's last tick is one baseline step beyond it
+    write_baseline(a.file, t[:-1], rows[:-1], list(a.signals), {"scenario": "t"})
+    short = dataclasses.replace(a, data=read_baseline(a.file))
+    assert short.evaluate({}, (t, rows)).passed
+    write_baseline(a.file, t[:-2], rows[:-2], list(a.signals), {"scenario": "t"})
+    v = dataclasses.replace(a, data=read_baseline(a.file)).evaluate({}, (t, rows))
+    assert not v.passed and "the run goes on to 2.999 s, the baseline ends at 2.997 s" in v.message
+
+
+def test_an_empty_run_and_a_missing_signal_fail_with_their_reason(tmp_path, short_session):
+    a = _tube_assessment(tmp_path, short_session, 1.0)
+    n = short_session.log.n
+    v = a.evaluate({}, (short_session.log.t_ns[:0], short_session.log.data[:0]))
+    assert not v.passed and v.message == ("/joint_states/measured.position: the run ends at 0.000 s, "
+                                          "the baseline at 2.999 s")
+    other = dataclasses.replace(a, signals=("/motors/current",))
+    v = other.evaluate({}, (short_session.log.t_ns[:n], short_session.log.data[:n]))
+    assert not v.passed and v.message == (f"/motors/current.data is not in the baseline {a.file} "
+                                          "(run kafsim test --update-baselines)")
+
+
+def test_a_baseline_file_is_named_per_case_and_subject():
+    sc = parse_scenario(SWEEP + '[[expect]]\nbaseline = "b/c{case}_s{subject}_{controller.kp_theta}.mcap"\n'
+                                'signals = ["/motors/duty"]\n', "t")
+    (a,) = [e for e in sc.expect if e.kind == "baseline"]
+    cases = expand(sc)
+    c = cases[5]
+    assert a.file_for(c) == Path(".") / f"b/c5_s{c.params['subject']}_{c.params['controller.kp_theta']:g}.mcap"
+
+
+def test_any_mcap_reads_as_a_baseline_without_kafsim_metadata(tmp_path):
+    from mcap.writer import Writer
+    path = tmp_path / "other.mcap"
+    with open(path, "wb") as f:
+        w = Writer(f)
+        w.start(profile="", library="another tool")
+        sid = w.register_schema("x", "jsonschema", b"{}")
+        cid = w.register_channel("/other", "json", sid)
+        w.add_message(cid, log_time=0, data=b"{}", publish_time=0)
+        w.finish()
+    b = read_baseline(path)
+    assert b.metadata == {} and b.signals == {}
+
+
+def test_case_seeds_use_all_63_bits_and_cases_keep_the_scenarios_name_and_expectations():
+    seeds = [case_seed(s, i) for s in range(4) for i in range(64)]
+    assert all(0 <= x < 2**63 for x in seeds)
+    assert all(any(x >> b & 1 for x in seeds) for b in range(63))   # no bit position stuck at 0
+    sc = parse_scenario(SWEEP + '[[expect]]\noutcome = "completed"\n', "t")
+    for c in expand(sc)[:3]:
+        assert c.scenario.name == "t" and c.scenario.expect == sc.expect and len(sc.expect) == 1
+    plain = parse_scenario(BASE, "t")
+    assert case_of(plain, 0).scenario is plain
+
+
+def test_a_monte_carlo_sweep_keeps_a_noise_seed_the_scenario_sets():
+    """docs/cosimulation.md: the case seed seeds the ADC noise unless the scenario sets that key."""
+    mc = '[sweep.monte_carlo]\nn = 2\nseed = 1\n"controller.kp_theta" = { normal = [120.0, 5.0] }\n'
+    assert [c.scenario.quantisation.seed for c in expand(parse_scenario(BASE + "[quantisation]\nseed = 5\n" + mc,
+                                                                         "t"))] == [5, 5]
+    assert [c.scenario.quantisation.seed for c in expand(parse_scenario(BASE + mc, "t"))] == [case_seed(1, 0),
+                                                                                             case_seed(1, 1)]
+
+
+@pytest.mark.parametrize("text,message", [
+    ("sweep = 5\n" + BASE, "sweep = 5 is not allowed: a table [sweep]"),
+    (BASE + FAULT + "[sweep]\nmonte_carlo = 5\n", "sweep.monte_carlo = 5 is not allowed: a table [sweep.monte_carlo]"),
+    (BASE + FAULT + '[sweep]\n"faults[3].t_s" = [1.0]\n',
+     'sweep."faults[3].t_s" = 1.0 is not allowed: a key of an existing [[faults]] entry (the scenario has 1)'),
+    # a draw out of range: the case and each of its drawn values, "key=value" separated by ", "
+    (BASE + '[sweep.monte_carlo]\nn = 50\nseed = 1\n"controller.kp_theta" = { normal = [1.0, 5.0] }\n'
+            '"controller.ki_theta" = { normal = [100.0, 5.0] }\n',
+     r"controller\.kp_theta = -[\d.]+ is not allowed: >= 0 and <= 1e\+06 \(case \d+ of the sweep: "
+     r"controller\.kp_theta=-[\d.]+, controller\.ki_theta=[\d.]+\)"),
+])
+def test_bad_sweeps_give_the_whole_message(text, message):
+    with pytest.raises(InputError) as e:
+        expand(parse_scenario(text, "t"))
+    first = str(e.value).split("\n")[0]
+    assert first == message or message.startswith("controller") and re.fullmatch(message, first), first

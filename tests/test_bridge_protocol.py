@@ -330,3 +330,92 @@ def test_float32_precision_is_as_documented():
     err = np.abs(x.astype(np.float32).astype(float) - x)
     assert err.max() < 2.4e-7
     assert np.all(err <= np.abs(x) * 2.0**-24 + 1e-45)
+
+
+# ------------------------------------------------------------------ mutation survivors (issue 21, docs/testing.md)
+def _crc16_bitwise(data: bytes, crc: int = 0xFFFF) -> int:
+    """CRC-16/CCITT-FALSE bit by bit from its definition (polynomial 0x1021, MSB first), no table."""
+    for byte in data:
+        crc ^= byte << 8
+        for _ in range(8):
+            crc = ((crc << 1) ^ 0x1021) if crc & 0x8000 else (crc << 1)
+            crc &= 0xFFFF
+    return crc
+
+
+def test_every_entry_of_the_crc_tables_matches_the_polynomial():
+    """One byte from the 0xFFFF start indexes the table at 0xFF ^ byte: the 256 bytes read every
+    entry of the C table (and of Python's), each against the bitwise definition."""
+    lib = proto_library()
+    for b in range(256):
+        want = _crc16_bitwise(bytes([b]))
+        assert lib.kaf_crc16(bytes([b]), 1, 0xFFFF) == want, b
+        assert P.crc16(bytes([b])) == want, b
+
+
+def test_an_error_reply_describes_the_request_and_the_code():
+    assert P.Error(seq=3, code=5, request=0x02, detail=40, text="index 40").describe() == \
+        "board refused CONFIG (parameter index): index 40"
+    assert P.Error(seq=3, code=2, request=0x03).describe() == "board refused START (length)"
+    assert P.Error(seq=3, code=200, request=0x7E).describe() == "board refused type 0x7e (code 200)"
+
+
+@pytest.mark.parametrize("make,field", [
+    (lambda: P.Hello(seq=1, layout_hash=-1), "layout_hash = -1"),
+    (lambda: P.Start(seq=1, flags=256), "flags = 256"),
+    (lambda: P.HelloReply(seq=1, pwm_applied=(0, 0)), "pwm_applied"),
+])
+def test_a_field_that_does_not_fit_is_named(make, field):
+    with pytest.raises(P.ProtocolError) as e:
+        make().pack()
+    assert str(e.value).startswith(field), str(e.value)
+
+
+def test_a_config_of_the_wrong_length_names_the_length_it_must_have():
+    good = P.Config(seq=1, entries=((0, 1.0), (1, 2.0))).pack()
+    with pytest.raises(P.ProtocolError) as e:
+        P.Config.unpack(good + b"\0")
+    assert str(e.value) == f"CONFIG with 2 entries must be {len(good)} bytes, not {len(good) + 1}"
+
+
+def test_integer_parameters_round_trip_through_config_and_config_messages_count_from_zero():
+    ints = [i for i, p in enumerate(P.PARAMS) if p.ctype != "double"]
+    assert ints
+    msg = P.Config(seq=9, entries=tuple((i, -7 - i) for i in ints))
+    back = P.decode_message(msg.pack())
+    assert back.entries == tuple((i, -7 - i) for i in ints)
+    assert all(isinstance(v, int) for _, v in back.entries)
+    name = P.PARAMS[ints[0]].name
+    assert [m.seq for m in P.config_messages({name: 1})] == [0]
+
+
+def test_integer_fields_take_numpy_integers_and_the_int32_range_of_parameters():
+    s = P.Sensors(seq=1, tick=5, enc=tuple(np.int64(k) for k in (1, -2, 3, -4)), adc=(np.int32(7), 8, 9))
+    assert P.decode_message(s.pack()) == P.Sensors(seq=1, tick=5, enc=(1, -2, 3, -4), adc=(7, 8, 9))
+    i = next(i for i, p in enumerate(P.PARAMS) if p.ctype != "double")
+    assert P.decode_message(P.Config(seq=1, entries=((i, 2**31 - 1),)).pack()).entries == ((i, 2**31 - 1),)
+    with pytest.raises(P.ProtocolError, match=rf"^{P.PARAMS[i].name} = 2147483648 does not fit"):
+        P.Config(seq=1, entries=((i, 2**31),)).pack()
+    with pytest.raises(P.ProtocolError, match=r"^enc has 3 values, not 4$"):
+        P.Sensors(seq=1, tick=5, enc=(1, 2, 3), adc=(7, 8, 9)).pack()
+
+
+def test_error_replies_name_their_bad_fields_and_read_bad_utf8_text():
+    for kw, field in (({"seq": 256}, "seq = 256"), ({"detail": 70000}, "detail = 70000")):
+        with pytest.raises(P.ProtocolError) as e:
+            P.Error(**kw).pack()
+        assert str(e.value).startswith(field), str(e.value)
+    with pytest.raises(P.ProtocolError, match=r"^ERROR text of \d+ bytes: at most \d+$"):
+        P.Error(text="x" * P.MAX_PAYLOAD).pack()
+    raw = P.Error(seq=1, code=2, request=3, text="ok").pack()[:-2] + b"\xff\xfe"
+    assert P.Error.unpack(raw).text == "\ufffd\ufffd"
+    with pytest.raises(P.ProtocolError, match=r"^empty COBS block$"):
+        P.cobs_decode(b"")
+
+
+def test_the_frame_decoder_counts_the_bytes_it_was_fed():
+    d = P.FrameDecoder()
+    assert d.bytes_in == 0
+    frame = P.encode_frame(P.Hello(seq=1).pack())
+    d.feed(frame)
+    assert d.bytes_in == len(frame)
