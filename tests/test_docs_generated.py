@@ -32,7 +32,7 @@ def tree(tmp_path):
 
 
 def _digests(repo):
-    return {b.id: docblocks.inputs_digest(b.inputs, repo) for b in _MEASURED}
+    return {b.id: b.digest(repo) for b in _MEASURED}
 
 
 def _edit(path, old, new):
