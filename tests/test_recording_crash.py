@@ -28,7 +28,8 @@ from kafsim.orchestrator.recording.reader import read_recording
 from kafsim.orchestrator.recording.recovery import RECOVERED_EVENT_LEVEL, RECOVERED_EVENT_PREFIX
 from kafsim.orchestrator.recording.session import (CRASH_LOSS_BOUND_NS, FLUSH_INTERVAL_NS, MAX_HANDOVER_NS)
 from tests.cli_helpers import REPO, kafsim
-from tests.test_recording_support import rerun_cli, rrd_chunks, rrd_max_time_ns, synthetic_rows
+from tests.test_recording_support import (record_session, rerun_cli, rerun_recovery_prefix, rrd_chunks,
+                                          rrd_max_time_ns, synthetic_rows)
 
 sys.path.insert(0, str(REPO / "benchmarks"))
 import crash_loss  # noqa: E402
@@ -59,12 +60,11 @@ def test_sessions_killed_at_random_moments_lose_at_most_100_ms(tmp_path):
         assert f"cut at t = {k.recovered_ns * 1e-9:.3f} s" in last.text and last.t_ns == k.recovered_ns
         assert rec.events()[0].text == "session start"
     assert s["over_bound"] == 0 and s["python_steps"] >= 4
-    # Rerun's own recovery of a killed file gets as far as ours
+    # Rerun's own recovery of a killed file: every chunk a complete record follows (a separate property,
+    # docs/recording.md; where the kill fell decides which case this is, both are checked in
+    # test_rerun_recovery_keeps_a_chunk_once_a_complete_record_follows_it)
     k = kills[0]
-    rrd = tmp_path / "k0.rrd"
-    conv = rerun_cli("mcap", "convert", k.path, "-o", rrd, "--timeline-type", "duration", "--recover")
-    assert conv.returncode == 0, conv.stderr
-    assert rrd_max_time_ns(rrd_chunks(rrd), "/joint_states/measured/position") == k.recovered_ns
+    assert rerun_recovered_end(k.path, tmp_path / "k0") == recovered_end_of(rerun_recovery_prefix(k.path), tmp_path)
 
 
 CHILD = r"""
@@ -128,11 +128,78 @@ def test_record_per_row_killed_loses_at_most_the_last_100_ms(tmp_path):
     assert events[0] == "start" and events[1].startswith(RECOVERED_EVENT_PREFIX) and len(events) == 2
     assert rec.metadata["kafsim"]["test"] == "sigkill"
 
-    rrd = tmp_path / "crash.rrd"                      # Rerun's own recovery of the crashed file
+    # Rerun's own recovery of the crashed file: all but possibly the last chunk of ours
+    rerun_end = rerun_recovered_end(path, tmp_path / "crash")
+    assert rerun_end == recovered_end_of(rerun_recovery_prefix(path), tmp_path)
+    assert 0 <= recovered_end - rerun_end <= FLUSH_INTERVAL_NS
+    assert last_ns - rerun_end <= CRASH_LOSS_BOUND_NS + FLUSH_INTERVAL_NS, (last_ns, rerun_end)
+
+
+def rerun_recovered_end(path, stem) -> int | None:
+    """Last time of /joint_states/measured in ``rerun mcap convert --recover`` of ``path``."""
+    rrd = stem.with_suffix(".rrd")
     conv = rerun_cli("mcap", "convert", path, "-o", rrd, "--timeline-type", "duration", "--recover")
     assert conv.returncode == 0, conv.stderr
-    rerun_end = rrd_max_time_ns(rrd_chunks(rrd), "/joint_states/measured/position")
-    assert rerun_end is not None and last_ns - rerun_end <= CRASH_LOSS_BOUND_NS, (last_ns, rerun_end)
+    return rrd_max_time_ns(rrd_chunks(rrd), "/joint_states/measured/position")
+
+
+def recovered_end_of(data: bytes, tmp_path) -> int:
+    """Last time of /joint_states/measured in kafsim's recovery of a file holding ``data``."""
+    from kafsim.orchestrator.recording.recovery import recover_file
+    src = tmp_path / "prefix.mcap"
+    src.write_bytes(data)
+    meas = read_recording(recover_file(src, tmp_path / "prefix.recovered.mcap").output).joint_states(
+        "/joint_states/measured")
+    return int(meas.t_ns[-1])
+
+
+def _top_level_records(data: bytes) -> list[tuple[int, int, int]]:
+    out, pos = [], 8
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        out.append((op, pos, pos + 9 + length))
+        if op == 0x0F:
+            break
+        pos += 9 + length
+    return out
+
+
+def test_rerun_recovery_keeps_a_chunk_once_a_complete_record_follows_it(tmp_path):
+    """Where a kill can cut a file around one chunk, and what each recovery gets back: kafsim's keeps
+    every complete chunk (the 100 ms bound); Rerun's drops a complete chunk when the file ends before
+    the record after it (the chunk's first message index) is complete, so it may lose one chunk (at
+    most one flush interval) more. Under load a kill lands between the two writes more often."""
+    full = tmp_path / "full.mcap"
+    record_session(full, n=3000)
+    data = full.read_bytes()
+    recs = _top_level_records(data)
+    chunks = [i for i, r in enumerate(recs) if r[0] == 0x06]
+    i = chunks[len(chunks) // 2]
+    _, start, end = recs[i]
+    first_index = recs[i + 1]
+    assert first_index[0] == 0x07                                  # MessageIndex follows the chunk
+    j = i + 1
+    while recs[j][0] == 0x07:
+        j += 1
+    cuts = {"inside the chunk": (start + end) // 2, "at the chunk's end": end,
+            "inside its first message index": (first_index[1] + first_index[2]) // 2,
+            "after its first message index": first_index[2], "after all its indexes": recs[j][1]}
+    ends = {}
+    for name, cut in cuts.items():
+        p = tmp_path / f"cut{len(ends)}.mcap"
+        p.write_bytes(data[:cut])
+        ours = recovered_end_of(data[:cut], tmp_path)
+        theirs = rerun_recovered_end(p, tmp_path / f"cut{len(ends)}")
+        assert theirs == recovered_end_of(rerun_recovery_prefix(p), tmp_path), name
+        ends[name] = (ours, theirs)
+    before = ends["inside the chunk"][0]                      # the chunk cut through: lost to both
+    assert ends["inside the chunk"] == (before, before)
+    after = ends["after all its indexes"][0]
+    assert 0 < after - before <= FLUSH_INTERVAL_NS
+    for name in ("at the chunk's end", "inside its first message index"):
+        assert ends[name] == (after, before), name            # kafsim keeps the chunk, Rerun does not (yet)
+    for name in ("after its first message index", "after all its indexes"):
+        assert ends[name] == (after, after), name
 
 
 def _one_line(text: str) -> str:

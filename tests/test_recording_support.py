@@ -86,3 +86,29 @@ def rrd_max_time_ns(chunks, entity: str, timeline: str = "message_log_time") -> 
             if len(col):
                 best = int(col.max()) if best is None else max(best, int(col.max()))
     return best
+
+
+def rerun_recovery_prefix(path) -> bytes:
+    """The bytes of a truncated MCAP file that ``rerun mcap convert --recover`` (0.41) gets data from.
+
+    Its reader keeps a chunk only once it has read a complete record after it (in our files the
+    chunk's first MessageIndex): a file cut inside that record, or right at the chunk's end, loses
+    that chunk to Rerun, while kafsim's recovery keeps every complete chunk (docs/recording.md).
+    Returns the file up to the end of the last chunk Rerun keeps; kafsim's recovery of these bytes
+    is Rerun's recovery (tests/test_recording_crash.py checks both ways).
+    """
+    import struct
+    data = Path(path).read_bytes()
+    pos, cut = 8, 8
+    while pos + 9 <= len(data):
+        op, length = struct.unpack_from("<BQ", data, pos)
+        end = pos + 9 + length
+        if end > len(data):
+            break
+        if op == 0x0F:                  # DataEnd: a finished file, nothing to recover
+            return data
+        cut = pos                       # whatever precedes a complete record is kept (a chunk too) ...
+        if op != 0x06:                  # ... and a complete record that is not a Chunk itself
+            cut = end
+        pos = end
+    return data[:cut]
