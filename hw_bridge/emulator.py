@@ -30,6 +30,8 @@ from pathlib import Path
 from kafsim.fmus.native import CACHE_DIR, CFLAGS, NativeBuildError, _compiler
 from kafsim.orchestrator.errors import KafsimError
 
+from .progress import BOOT_DEADLINE_S, ProcessProgress
+
 __all__ = ["HOST_DIR", "CORE_DIR", "SOURCES", "EmulatorError", "build_emulator", "Emulator",
            "start_emulator"]
 
@@ -140,8 +142,9 @@ class Emulator:
 
 def start_emulator(*, baud: int | None = None, watchdog_ms: int | None = None,
                    name: str | None = None, exit_on_stop: bool = False,
-                   echo_stderr: bool = False, timeout: float = 10.0, realtime: bool = False) -> Emulator:
-    """Build (if needed) and start the emulator; return once it has printed its pty path.
+                   echo_stderr: bool = False, timeout: float = BOOT_DEADLINE_S, realtime: bool = False) -> Emulator:
+    """Build (if needed) and start the emulator; return once it has printed its pty path (waiting
+    while it makes progress, up to ``timeout`` s: :mod:`kafsim.hw_bridge.progress`).
 
     The emulator watches its stdin (a pipe held by this process), so it exits by itself if
     this process dies. ``watchdog_ms`` sets its default watchdog (START may override it);
@@ -161,14 +164,20 @@ def start_emulator(*, baud: int | None = None, watchdog_ms: int | None = None,
         cmd.append("--realtime")
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE,
                             stderr=subprocess.PIPE, text=True, bufsize=1)
-    ready, _, _ = select.select([proc.stdout], [], [], timeout)
-    line = proc.stdout.readline().strip() if ready else ""
+    watch = ProcessProgress(proc, deadline_s=timeout)
+    line, why = "", None
+    while (why := watch.why_not()) is None:
+        ready, _, _ = select.select([proc.stdout], [], [], watch.left())
+        if ready:
+            line = proc.stdout.readline().strip()
+            break
     if not line:
-        proc.kill()
+        if proc.poll() is None:
+            proc.kill()
         err = proc.stderr.read() if proc.stderr else ""
         proc.wait()
-        raise EmulatorError(f"the emulator did not print its pty path within {timeout} s "
-                            f"(exit status {proc.returncode}): {err.strip()}")
+        why = why or f"it exited with status {proc.returncode}"
+        raise EmulatorError(f"the emulator did not print its pty path ({why}): {err.strip()}")
     return Emulator(proc, line, echo_stderr)
 
 
@@ -195,6 +204,7 @@ def board_process_slave(name: str, target: str = "emulator", *, realtime: bool =
             self.emulator = start()
             try:
                 super().__init__(name, self.emulator.port, **slave_options)
+                self.board_pid = self.emulator.process.pid     # its silence: wait on its progress
             except BaseException:
                 self.emulator.stop()
                 raise

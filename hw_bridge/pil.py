@@ -46,6 +46,8 @@ import numpy as np
 from kafsim.fmus.native import CACHE_DIR
 from kafsim.orchestrator.errors import KafsimError
 
+from .progress import BOOT_DEADLINE_S, STALL_S, ProcessProgress, communicate
+
 __all__ = ["ARM_CC", "QEMU", "MACHINE", "ICOUNT_SHIFT", "OPT", "CFLAGS", "PilError", "missing_tools",
            "toolchain", "FirmwareBuild", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
            "session_frames", "ReplayResult", "replay", "OUTPUT_DTYPE"]
@@ -299,12 +301,13 @@ class QemuBoard:
 _REDIRECT = re.compile(r"char device redirected to (\S+) \(label serial0\)")
 
 
-def _wait_for_hello(fd: int, deadline: float, seen: list) -> None:
-    """Send HELLO until the board answers (QEMU notices a pty reader only on a 1 s timer)."""
+def _wait_for_hello(fd: int, watch, seen: list) -> None:
+    """Send HELLO until the board answers (QEMU notices a pty reader only on a 1 s timer), for as
+    long as QEMU makes progress (``watch``, :class:`~kafsim.hw_bridge.progress.ProcessProgress`)."""
     from . import protocol as P
     frame = P.encode_frame(P.Hello(0, P.layout_hash()).pack())
     dec = P.FrameDecoder()
-    while time.monotonic() < deadline:
+    while (why := watch.why_not()) is None:
         os.write(fd, frame)
         end = time.monotonic() + 0.05
         while time.monotonic() < end:
@@ -316,27 +319,35 @@ def _wait_for_hello(fd: int, deadline: float, seen: list) -> None:
                     continue
                 if any(p[0] == P.HelloReply.CODE for p in dec.feed(data)):
                     return
-    raise PilError(f"the PIL board in QEMU did not answer HELLO on its pty: {' | '.join(seen)}")
+    raise PilError(f"the PIL board in QEMU did not answer HELLO on its pty ({why}): {' | '.join(seen)}")
 
 
-def start_qemu_board(*, echo_stderr: bool = False, timeout: float = 20.0, icount_shift: int = ICOUNT_SHIFT,
-                     opt: str = OPT) -> QemuBoard:
-    """Build (if needed) and boot the PIL board; return once its pty is ready and it said hello."""
+def start_qemu_board(*, echo_stderr: bool = False, timeout: float = BOOT_DEADLINE_S, stall_s: float = STALL_S,
+                     icount_shift: int = ICOUNT_SHIFT, opt: str = OPT, qemu: str = QEMU) -> QemuBoard:
+    """Build (if needed) and boot the PIL board; return once its pty is ready and it said hello.
+
+    Waits while QEMU is alive and gets somewhere (prints, runs or waits for a CPU:
+    :mod:`kafsim.hw_bridge.progress`), up to ``timeout`` s in all; fails at once if QEMU exits, and
+    after ``stall_s`` without any progress. ``qemu``: the emulator's executable.
+    """
     build = build_firmware("board", opt)
-    cmd = [QEMU, "-M", MACHINE, "-display", "none", "-monitor", "none", "-nodefaults",
+    cmd = [qemu, "-M", MACHINE, "-display", "none", "-monitor", "none", "-nodefaults",
            "-icount", f"shift={icount_shift}", "-kernel", str(build.elf), "-serial", "pty", "-serial", "stdio"]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, bufsize=1, preexec_fn=_die_with_parent)
-    deadline = time.monotonic() + timeout
-    port, boot, seen = None, None, []
+    watch = ProcessProgress(proc, deadline_s=timeout, stall_s=stall_s)
+    port, boot, seen, why = None, None, [], None
     try:
-        while time.monotonic() < deadline and boot is None:
-            ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
+        while boot is None and (why := watch.why_not()) is None:
+            ready, _, _ = select.select([proc.stdout], [], [], watch.left())
             if not ready:
-                break
+                continue
             line = proc.stdout.readline()
             if not line:
+                proc.wait()
+                why = f"it exited with status {proc.returncode}"
                 break
+            watch.output()
             seen.append(line.rstrip())
             m = _REDIRECT.search(line)
             if m:
@@ -344,13 +355,13 @@ def start_qemu_board(*, echo_stderr: bool = False, timeout: float = 20.0, icount
             elif line.startswith("B "):
                 boot = line[2:].strip()
         if port is None or boot is None:
-            raise PilError(f"QEMU did not boot the PIL firmware within {timeout} s "
-                           f"(exit status {proc.poll()}): {' | '.join(seen)}")
+            raise PilError(f"QEMU did not boot the PIL firmware ({why}; {watch.elapsed():.1f} s): "
+                           f"{' | '.join(seen) or 'no output'}")
         # Hold the pty's slave end open: QEMU drops what the board sends while nobody has it open
         # and notices a new reader only once a second; raw mode before the PC's first byte.
         hold = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(hold)
-        _wait_for_hello(hold, deadline, seen)
+        _wait_for_hello(hold, watch, seen)
     except BaseException:
         proc.kill()
         proc.wait()
@@ -426,7 +437,9 @@ class ReplayResult:
 
 def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icount_shift: int = ICOUNT_SHIFT) \
         -> ReplayResult:
-    """Feed ``frames`` (one ``kaf_board_rx`` call each) to the board on the emulated Cortex-M3."""
+    """Feed ``frames`` (one ``kaf_board_rx`` call each) to the board on the emulated Cortex-M3.
+
+    Waits while QEMU makes progress (:mod:`kafsim.hw_bridge.progress`), up to ``timeout`` s."""
     build = build_firmware("replay", opt)
     with tempfile.TemporaryDirectory(prefix="kafsim-pil-") as d:
         d = Path(d)
@@ -437,11 +450,10 @@ def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icoun
                "-icount", f"shift={icount_shift}", "-semihosting-config", "enable=on,target=native",
                "-kernel", str(build.elf), "-serial", "null", "-serial", "stdio"]
         t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=timeout,
-                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-        except subprocess.TimeoutExpired:
-            raise PilError(f"the PIL replay did not finish within {timeout} s") from None
+        proc = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        out, err = communicate(proc, ProcessProgress(proc, deadline_s=timeout), "the PIL replay did not finish",
+                               PilError)
         wall = time.perf_counter() - t0
         summary = {}
         if (d / "replay_summary.txt").exists():
@@ -450,7 +462,7 @@ def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icoun
                 summary[k] = int(v)
         if proc.returncode != 0 or "steps" not in summary:
             raise PilError(f"the PIL replay failed (exit status {proc.returncode}): "
-                           f"{(proc.stdout + proc.stderr).strip()[-2000:]}")
+                           f"{(out + err).strip()[-2000:]}")
         if summary["outputs_size"] != OUTPUT_DTYPE.itemsize:
             raise PilError(f"KafCtrlOutputs is {summary['outputs_size']} bytes on the Cortex-M3, "
                            f"{OUTPUT_DTYPE.itemsize} on the host")

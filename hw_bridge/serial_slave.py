@@ -195,10 +195,16 @@ class SerialControllerSlave:
             self.events.append((t_ns, f"link lost: {text}"))
             return self._fail(f"{what}: lost the link to the board on {self.port} ({text}); silent for "
                               f"{silent:.0f} ms. The session is stopped; is the board powered and connected?")
+        process = ""
+        if self.board_pid:
+            process = (f" (the board process {self.board_pid} kept running for the whole "
+                       f"{self.board_deadline_s:g} s deadline)" if io.elapsed_ns >= self.board_deadline_s * 1e9 else
+                       f" (the board process {self.board_pid} is stopped, hung or gone: it did not run for "
+                       f"{self.silence_s * 1e3:g} ms)")
         return self._fail(
             f"{what}: no reply from the board on {self.port} after {io.attempts} attempts "
             f"({self.timeout_s * 1e3:g} ms each, {io.elapsed_ns * 1e-6:.0f} ms in all); the board "
-            f"has been silent for {silent:.0f} ms. The session is stopped; "
+            f"has been silent for {silent:.0f} ms{process}. The session is stopped; "
             f"check the cable, the port and that the board runs the kafsim firmware")
 
     def _request(self, msg, reply_cls, what: str):
@@ -239,6 +245,8 @@ class SerialControllerSlave:
             self._transport = None
             raise self._fail(str(exc)) from None
         self._link = L.Link(fd, self.timeout_s, self.retries, self.silence_s, self.MAX_ATTEMPTS)
+        if self.board_pid:
+            self._link.watch_process(self.board_pid, self.board_deadline_s)
         self._seq = 0
         if self.paced and not self.external_pacing:
             from kafsim.orchestrator.realtime import Pacer
@@ -258,6 +266,14 @@ class SerialControllerSlave:
     #: its watchdog, 100 ms by default); while bytes arrive (a noisy link) the slave keeps retrying
     silence_s = 0.1
     MAX_ATTEMPTS = 1000
+    #: a board that is a process on this machine (the emulator, QEMU; set by
+    #: :func:`~kafsim.hw_bridge.emulator.board_process_slave`): its pid. Silence then means nothing
+    #: while the process still runs or waits for a CPU (a busy host): a request waits on that
+    #: progress, up to ``board_deadline_s``; its death ends the session at once (the pty hangs up)
+    board_pid = 0
+    #: longest wait for one reply from a board process that keeps running (sized for a machine
+    #: whose cores are all busy with other work)
+    board_deadline_s = 300.0
 
     def _handshake(self, values: dict) -> None:
         self._link.set_retries(max(self.retries, self.SETUP_RETRIES))

@@ -2,9 +2,11 @@
 #define _GNU_SOURCE
 #include "kaf_link.h"
 
+#include <dirent.h>
 #include <errno.h>
 #include <math.h>
 #include <poll.h>
+#include <stdio.h>
 #include <string.h>
 #include <time.h>
 #include <unistd.h>
@@ -30,6 +32,92 @@ void kaf_link_init(KafLink *l, int fd, int64_t timeout_ns, int32_t retries, int6
     l->io.max_attempts = max_attempts;
     l->io.last_rx_ns = now_ns();
     kaf_frame_decoder_init(&l->dec);
+}
+
+void kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns)
+{
+    l->board_pid = pid > 0 ? pid : 0;
+    l->board_deadline_ns = deadline_ns;
+    l->board_busy_until_ns = 0;
+    l->board_sched_ns = 0;
+}
+
+/* Is the board's process getting somewhere? 1 if one of its threads is running or runnable (state
+ * R), or their run time plus run-queue wait (schedstat, ns) grew since the last look; 0 if it is
+ * gone, a zombie, stopped, or all its threads slept through the interval. */
+static int board_progressed(KafLink *l)
+{
+    char path[64], line[512];
+    struct dirent *e;
+    uint64_t sum = 0;
+    int running = 0, threads = 0;
+    DIR *d;
+    snprintf(path, sizeof path, "/proc/%d/task", (int)l->board_pid);
+    d = opendir(path);
+    if (d == NULL) {
+        return 0;
+    }
+    while ((e = readdir(d)) != NULL) {
+        FILE *f;
+        const char *state;
+        unsigned long long run = 0, wait = 0;
+        if (e->d_name[0] < '0' || e->d_name[0] > '9') {
+            continue;
+        }
+        snprintf(path, sizeof path, "/proc/%d/task/%.16s/stat", (int)l->board_pid, e->d_name);
+        f = fopen(path, "r");
+        if (f == NULL) {
+            continue;
+        }
+        state = fgets(line, sizeof line, f) ? strrchr(line, ')') : NULL;
+        fclose(f);
+        if (state == NULL || state[1] != ' ') {
+            continue;
+        }
+        threads += 1;
+        if (state[2] == 'R') {
+            running = 1;
+        }
+        snprintf(path, sizeof path, "/proc/%d/task/%.16s/schedstat", (int)l->board_pid, e->d_name);
+        f = fopen(path, "r");
+        if (f != NULL) {
+            if (fscanf(f, "%llu %llu", &run, &wait) == 2) {
+                sum += (uint64_t)run + (uint64_t)wait;
+            }
+            fclose(f);
+        }
+    }
+    closedir(d);
+    if (threads == 0) {
+        return 0;
+    }
+    if (sum > l->board_sched_ns) {
+        running = 1;
+    }
+    l->board_sched_ns = sum;
+    return running;
+}
+
+/* After silence_ns without a byte: go on while the board's process makes progress (looked at once
+ * per silence_ns), until board_deadline_ns after the first send. */
+static int board_busy(KafLink *l, int64_t t_first)
+{
+    int64_t now;
+    if (l->board_pid == 0) {
+        return 0;
+    }
+    now = now_ns();
+    if (now - t_first >= l->board_deadline_ns) {
+        return 0;
+    }
+    if (now < l->board_busy_until_ns) {
+        return 1;
+    }
+    if (!board_progressed(l)) {
+        return 0;
+    }
+    l->board_busy_until_ns = now + l->io.silence_ns;
+    return 1;
 }
 
 void kaf_link_reset_decoder(KafLink *l)
@@ -110,11 +198,16 @@ int32_t kaf_link_request(KafLink *l, const uint8_t *payload, size_t n, uint8_t r
     if (flen == 0) {
         return lost(l, "a request that does not fit a frame", EINVAL);
     }
+    l->board_busy_until_ns = 0;
     while (attempt < attempts_min ||
-           (now_ns() - last_bytes < io->silence_ns && attempt < io->max_attempts)) {
+           (now_ns() - last_bytes < io->silence_ns && attempt < io->max_attempts) || board_busy(l, t_first)) {
         int64_t deadline;
         if (attempt > 0) {
             io->retried_frames += 1;
+            if (l->board_pid != 0 && l->board_busy_until_ns == 0) {
+                board_progressed(l); /* the reference for the first look (off the fast path) */
+                l->board_busy_until_ns = 1;
+            }
         }
         attempt += 1;
         if (send_all(l, l->frame, flen) != KAF_LINK_OK) {

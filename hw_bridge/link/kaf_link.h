@@ -13,6 +13,13 @@
  * the same seq. Give up after at least 1 + retries attempts AND once no byte at all arrived for
  * silence_ns (a noisy link keeps delivering bytes and is retried up to max_attempts; a dead board
  * delivers none). A port that fails (hang-up, EIO) ends the exchange at once.
+ *
+ * A board that is a process on this machine (the emulator, QEMU; kaf_link_watch_process): its
+ * silence means nothing while the process is still getting somewhere, since a busy host may not
+ * run it for a while. Once silence_ns has passed, the exchange goes on retrying as long as one of
+ * its threads is running or waiting for a CPU, or they ran or waited since the last look
+ * (/proc/PID/task/TID/stat and schedstat), up to board_deadline_ns after the request's first
+ * send; a stopped, hung or gone process still ends it after silence_ns.
  */
 #ifndef KAF_LINK_H
 #define KAF_LINK_H
@@ -66,12 +73,21 @@ typedef struct KafLink {
     uint8_t payload[KAF_PROTO_MAX_BODY];
     uint8_t frame[KAF_PROTO_MAX_FRAME];
     uint8_t buf[4096];
+    /* kaf_link_watch_process: the board's process (0: none), how long a request may wait on it
+     * while it makes progress, what its threads had run and waited at the last look */
+    int32_t board_pid;
+    int64_t board_deadline_ns;
+    int64_t board_busy_until_ns;
+    uint64_t board_sched_ns;
 } KafLink;
 
 uint32_t kaf_link_sizeof(void);
 uint32_t kaf_link_io_sizeof(void);
 void kaf_link_init(KafLink *l, int fd, int64_t timeout_ns, int32_t retries, int64_t silence_ns,
                    int32_t max_attempts);
+/* Wait on the progress of the board's process `pid` (0: stop watching) when it is silent, up to
+ * deadline_ns per request (see the retry rules above). */
+void kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns);
 /* Forget a partial frame (after the port was reopened). */
 void kaf_link_reset_decoder(KafLink *l);
 /* Send payload[0..n) as a frame (its seq byte is payload[1]) until the reply of type reply_type
