@@ -49,7 +49,7 @@ def library() -> ctypes.CDLL:
             ("kaf_link_sizeof", [], c.c_uint32), ("kaf_link_io_sizeof", [], c.c_uint32),
             ("kaf_link_init", [c.c_void_p, c.c_int, c.c_int64, c.c_int32, c.c_int64, c.c_int32], None),
             ("kaf_link_reset_decoder", [c.c_void_p], None),
-            ("kaf_link_watch_process", [c.c_void_p, c.c_int32, c.c_int64], None),
+            ("kaf_link_watch_process", [c.c_void_p, c.c_int32, c.c_int64], c.c_int32),
             ("kaf_link_request", [c.c_void_p, c.c_char_p, c.c_size_t, c.c_uint8, c.c_int64], c.c_int32),
             ("kaf_link_tick", [c.c_void_p, c.c_uint32], c.c_int32)):
         f = getattr(lib, name)
@@ -73,11 +73,15 @@ class Link:
     def set_retries(self, retries: int) -> None:
         self.io.retries = retries
 
-    def watch_process(self, pid: int, deadline_s: float) -> None:
-        """The board is the process ``pid`` on this machine: while it is silent but still running or
-        waiting for a CPU, a request goes on retrying, up to ``deadline_s`` (kaf_link.h); 0: a remote
-        board, silence_s decides alone."""
-        self._lib.kaf_link_watch_process(self._mem, int(pid), round(deadline_s * 1e9))
+    def watch_process(self, pids, deadline_s: float) -> None:
+        """The board is the processes ``pids`` on this machine (a relay and the board, say; this
+        process may be one, the calling thread does not count): while the board is silent but one of
+        them still runs or waits for a CPU, a request goes on retrying, up to ``deadline_s``
+        (kaf_link.h). Empty: a remote board, silence_s decides alone."""
+        self._lib.kaf_link_watch_process(self._mem, 0, round(deadline_s * 1e9))
+        for pid in pids:
+            if self._lib.kaf_link_watch_process(self._mem, int(pid), round(deadline_s * 1e9)) != 0:
+                raise ValueError(f"a link watches at most 4 processes, not {len(pids)}")
 
     def request(self, payload: bytes, reply_type: int, tick: int = -1) -> int:
         """One exchange; the reply (or the board's ERROR) is :attr:`reply`. Returns OK, BOARD_ERROR,

@@ -204,7 +204,7 @@ def board_process_slave(name: str, target: str = "emulator", *, realtime: bool =
             self.emulator = start()
             try:
                 super().__init__(name, self.emulator.port, **slave_options)
-                self.board_pid = self.emulator.process.pid     # its silence: wait on its progress
+                self.board_pids = (self.emulator.process.pid,)     # its silence: wait on its progress
             except BaseException:
                 self.emulator.stop()
                 raise

@@ -196,10 +196,11 @@ class SerialControllerSlave:
             return self._fail(f"{what}: lost the link to the board on {self.port} ({text}); silent for "
                               f"{silent:.0f} ms. The session is stopped; is the board powered and connected?")
         process = ""
-        if self.board_pid:
-            process = (f" (the board process {self.board_pid} kept running for the whole "
-                       f"{self.board_deadline_s:g} s deadline)" if io.elapsed_ns >= self.board_deadline_s * 1e9 else
-                       f" (the board process {self.board_pid} is stopped, hung or gone: it did not run for "
+        if self.board_pids:
+            pids = ", ".join(map(str, self.board_pids))
+            process = (f" (the board process {pids} kept running for the whole {self.board_deadline_s:g} s "
+                       f"deadline)" if io.elapsed_ns >= self.board_deadline_s * 1e9 else
+                       f" (the board process {pids} is stopped, hung or gone: it did not run for "
                        f"{self.silence_s * 1e3:g} ms)")
         return self._fail(
             f"{what}: no reply from the board on {self.port} after {io.attempts} attempts "
@@ -245,8 +246,8 @@ class SerialControllerSlave:
             self._transport = None
             raise self._fail(str(exc)) from None
         self._link = L.Link(fd, self.timeout_s, self.retries, self.silence_s, self.MAX_ATTEMPTS)
-        if self.board_pid:
-            self._link.watch_process(self.board_pid, self.board_deadline_s)
+        if self.board_pids:
+            self._link.watch_process(self.board_pids, self.board_deadline_s)
         self._seq = 0
         if self.paced and not self.external_pacing:
             from kafsim.orchestrator.realtime import Pacer
@@ -267,10 +268,11 @@ class SerialControllerSlave:
     silence_s = 0.1
     MAX_ATTEMPTS = 1000
     #: a board that is a process on this machine (the emulator, QEMU; set by
-    #: :func:`~kafsim.hw_bridge.emulator.board_process_slave`): its pid. Silence then means nothing
-    #: while the process still runs or waits for a CPU (a busy host): a request waits on that
-    #: progress, up to ``board_deadline_s``; its death ends the session at once (the pty hangs up)
-    board_pid = 0
+    #: :func:`~kafsim.hw_bridge.emulator.board_process_slave`; a relay in front of it too): their
+    #: pids. Silence then means nothing while one of them still runs or waits for a CPU (a busy
+    #: host): a request waits on that progress, up to ``board_deadline_s``; the board's death ends
+    #: the session at once (the pty hangs up), a stopped or hung board after ``silence_s``
+    board_pids: tuple[int, ...] = ()
     #: longest wait for one reply from a board process that keeps running (sized for a machine
     #: whose cores are all busy with other work)
     board_deadline_s = 300.0

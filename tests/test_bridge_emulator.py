@@ -177,9 +177,11 @@ def test_a_stale_actuate_is_refused_every_time(emu):
 
 
 @pytest.mark.integration
-def test_session_survives_corrupted_bytes_and_garbage_bursts(emu):
+def test_session_survives_corrupted_bytes_and_garbage_bursts(emu, monkeypatch):
     """1 % of the bytes corrupted both ways plus garbage bursts: the session completes, bit
     identical to the in-process core (so no tick was stepped twice or skipped)."""
+    # the relay's thread (this process) and the emulator are the board side: wait on their progress
+    monkeypatch.setattr(SerialControllerSlave, "board_pids", (os.getpid(), emu.process.pid))
     with CorruptingRelay(emu.port, seed=6, byte_error=0.01, burst_rate=0.02) as relay:
         s = make_slave(relay.port, SHORT, timeout_s=0.003, retries=100)
         try:
@@ -199,15 +201,17 @@ def test_session_survives_corrupted_bytes_and_garbage_bursts(emu):
           f"PC, {h.stats.bad_frames} at the board, {s.stale_frames} stale replies; {st}")
 
 
-def test_killing_the_board_raises_slave_error_within_100_ms(emu):
+def test_killing_the_board_raises_slave_error_at_the_first_attempt(emu):
+    """The port fails at once (the pty hangs up): no timeout, no retry is spent on a dead board. (Not
+    a wall-clock bound: how soon this process runs again after the kill is the host's business.)"""
     s = make_slave(emu.port, SHORT)
     lockstep(s, SHORT, 50)
-    t_kill = time.monotonic()
+    retried = s.retried_frames
     emu.kill()  # between two steps
     with pytest.raises(SlaveError, match=r"SENSORS tick 50 .*lost the link.*silent for \d+ ms") as exc:
         s.set_inputs([0, 0, 0, 0, 2069, 2069, 2069])
         s.step(50 * DT, DT)
-    assert time.monotonic() - t_kill < 0.1
+    assert s._link.io.attempts == 1 and s.retried_frames == retried
     assert str(exc.value).startswith("controller: SENSORS tick 50 (t = 0.050000 s): lost the link")
     with pytest.raises(SlaveError, match="step before setup"):
         s.step(51 * DT, DT)
@@ -216,26 +220,28 @@ def test_killing_the_board_raises_slave_error_within_100_ms(emu):
     assert any("link lost" in text for _, text in s.events)
 
 
-def test_killing_the_board_during_a_step_raises_within_100_ms():
+def test_killing_the_board_during_a_step_raises_within_the_attempt_it_dies_in():
+    """The board hangs mid-step and is killed while the slave retries: the attempt under way sees the
+    port fail (at most one more send, which fails too), long before the retries and the 100 ms of
+    silence would run out ("lost the link", not "no reply"). Counted in attempts, not wall time."""
     with start_emulator() as emu:
         s = make_slave(emu.port, SHORT)  # gives up after 1 + 5 attempts of 5 ms and 100 ms without a byte
         lockstep(s, SHORT, 20)
         os.kill(emu.process.pid, signal.SIGSTOP)  # the board hangs: step() waits, retrying
-        killed = []
+        at_kill, before = [], s._link.io.retried_frames
 
         def kill_later():
-            time.sleep(0.03)
-            killed.append(time.monotonic())
+            while s._link.io.retried_frames <= before:      # the slave is retrying the hung board
+                time.sleep(0.001)
+            at_kill.append(s._link.io.retried_frames)
             emu.kill()
 
         killer = threading.Thread(target=kill_later)
         killer.start()
         with pytest.raises(SlaveError, match="SENSORS tick 20 .*lost the link"):
             s.step(20 * DT, DT)
-        t_raised = time.monotonic()
         killer.join()
-        assert 0 <= t_raised - killed[0] < 0.1
-        assert s.retried_frames >= 1  # it was retrying the hung board when the kill came
+        assert at_kill[0] > before and s.retried_frames - at_kill[0] <= 1
         s.terminate()
 
 
@@ -250,8 +256,114 @@ def test_a_silent_board_gives_up_after_the_retries(emu):
                                              r"silent for \d+ ms"):
             s.step(20 * DT, DT)
         elapsed = time.monotonic() - t0
-        assert s.silence_s <= elapsed < s.silence_s + 0.5
+        assert s.silence_s <= elapsed
         assert s.retried_frames >= 3
+        # and no attempt after the silence ran out: however slowly the host ran this process, an
+        # attempt lasts at least timeout_s (a load can only make the count smaller)
+        assert s._link.io.attempts <= max(4, round(s.silence_s / s.timeout_s) + 1)
+    finally:
+        os.kill(emu.process.pid, signal.SIGCONT)
+        s.terminate()
+
+
+#: a board process on a busy host: relays between its own pty and the emulator's, and once, after
+#: ``spin_after`` bytes from the PC, keeps running for ``spin_s`` without forwarding anything
+SLOW_BOARD = r"""
+import os, select, sys, time, tty
+target, spin_after, spin_s = sys.argv[1], int(sys.argv[2]), float(sys.argv[3])
+m, s = os.openpty()
+tty.setraw(s)
+b = os.open(target, os.O_RDWR | os.O_NOCTTY)
+tty.setraw(b)
+print(os.ttyname(s), flush=True)
+n, spun = 0, False
+while True:
+    r, _, _ = select.select([m, b], [], [])
+    if m in r:
+        data = os.read(m, 4096)
+        n += len(data)
+        if not spun and n >= spin_after:
+            spun, end = True, time.perf_counter() + spin_s
+            while time.perf_counter() < end:
+                pass
+        os.write(b, data)
+    if b in r:
+        os.write(m, os.read(b, 4096))
+"""
+
+
+@pytest.fixture
+def slow_board(emu):
+    """start(spin_s) -> (pty, process) of a SLOW_BOARD in front of the emulator."""
+    procs = []
+
+    def start(spin_s):
+        proc = subprocess.Popen([sys.executable, "-c", SLOW_BOARD, emu.port, "4000", str(spin_s)],
+                                stdout=subprocess.PIPE, text=True)
+        procs.append(proc)
+        return proc.stdout.readline().strip(), proc
+    yield start
+    for p in procs:
+        p.kill()
+        p.wait()
+
+
+def _watched_slave(port, pid, **kw):
+    s = SerialControllerSlave("controller", port, **kw)
+    s.board_pids = (pid,) if pid else ()     # what board_process_slave sets for the emulator and QEMU
+    s.setup(0, SHORT)
+    s.bind(IN_NAMES, OUT_NAMES)
+    return s
+
+
+def test_a_silent_board_process_that_keeps_running_is_waited_for(slow_board):
+    """A board process that runs but does not answer for 0.5 s (five times the 100 ms of silence
+    after which a remote board counts as gone), as a busy host makes one: the slave keeps retrying
+    while the process runs or waits for a CPU, and the session goes on bit-identical."""
+    port, proc = slow_board(0.5)
+    s = _watched_slave(port, proc.pid)
+    try:
+        lockstep(s, SHORT, 300)
+    finally:
+        s.terminate()
+    assert s.ticks == 300 and s.retried_frames >= 5
+
+
+def test_without_the_process_to_watch_the_same_silence_ends_the_session(slow_board):
+    """The same board behind a port the slave cannot see a process of (a real board): 100 ms of
+    silence and it is gone, as docs/protocol.md says."""
+    port, proc = slow_board(0.5)
+    s = _watched_slave(port, 0)
+    try:
+        with pytest.raises(SlaveError, match=r"no reply from the board .* silent for \d+ ms\. The session"):
+            lockstep(s, SHORT, 300)
+    finally:
+        s.terminate()
+
+
+def test_a_board_process_that_runs_but_never_answers_gives_up_at_the_deadline(slow_board):
+    port, proc = slow_board(30.0)
+    s = _watched_slave(port, proc.pid)
+    s.board_deadline_s = 1.0
+    s._link.watch_process(s.board_pids, s.board_deadline_s)
+    try:
+        with pytest.raises(SlaveError, match=rf"no reply .*the board process {proc.pid} kept running for the "
+                                             r"whole 1 s deadline"):
+            lockstep(s, SHORT, 300)
+    finally:
+        s.terminate()
+
+
+def test_a_stopped_board_process_still_ends_the_session(emu):
+    """Watching the process does not hide a board that hangs: stopped, it neither runs nor waits for a
+    CPU, and the silence ends the session as for a remote board."""
+    s = _watched_slave(emu.port, emu.process.pid)
+    lockstep(s, SHORT, 20)
+    os.kill(emu.process.pid, signal.SIGSTOP)
+    try:
+        with pytest.raises(SlaveError, match=rf"SENSORS tick 20 .*no reply .*the board process {emu.process.pid} "
+                                             r"is stopped, hung or gone"):
+            s.step(20 * DT, DT)
     finally:
         os.kill(emu.process.pid, signal.SIGCONT)
         s.terminate()

@@ -56,11 +56,15 @@ def test_full_paper_sim_on_the_emulated_board_equals_the_fmu():
     assert link and "66513 ticks" in link[0]
 
 
-def test_session_survives_a_corrupting_link_without_stepping_a_tick_twice():
+def test_session_survives_a_corrupting_link_without_stepping_a_tick_twice(monkeypatch):
     from kafsim.hw_bridge.emulator import start_emulator
+    from kafsim.hw_bridge.serial_slave import SerialControllerSlave
     from kafsim.hw_bridge.testing import CorruptingRelay
     sc = load_scenario("paper-sim")
     with start_emulator() as emu, CorruptingRelay(emu.port, seed=3, byte_error=0.01, burst_rate=0.01) as relay:
+        # the board side runs on this machine, the relay's thread in this process and the emulator: a
+        # busy host that keeps them from running is no lost link (kaf_link_watch_process)
+        monkeypatch.setattr(SerialControllerSlave, "board_pids", (os.getpid(), emu.process.pid))
         res = _run(sc, controller=f"serial:{relay.port}", duration_s=2.0)
         assert relay.stats.corrupted["to_board"] > 0 and relay.stats.corrupted["to_pc"] > 0
     assert res.error is None, res.error

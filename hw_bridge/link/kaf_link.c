@@ -7,7 +7,9 @@
 #include <math.h>
 #include <poll.h>
 #include <stdio.h>
+#include <stdlib.h>
 #include <string.h>
+#include <sys/syscall.h>
 #include <time.h>
 #include <unistd.h>
 
@@ -34,61 +36,85 @@ void kaf_link_init(KafLink *l, int fd, int64_t timeout_ns, int32_t retries, int6
     kaf_frame_decoder_init(&l->dec);
 }
 
-void kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns)
+int32_t kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns)
 {
-    l->board_pid = pid > 0 ? pid : 0;
     l->board_deadline_ns = deadline_ns;
     l->board_busy_until_ns = 0;
     l->board_sched_ns = 0;
+    if (pid <= 0) {
+        l->n_board_pids = 0;
+        return 0;
+    }
+    if (l->n_board_pids >= KAF_LINK_MAX_PIDS) {
+        return -1;
+    }
+    l->board_pids[l->n_board_pids++] = pid;
+    return 0;
 }
 
-/* Is the board's process getting somewhere? 1 if one of its threads is running or runnable (state
- * R), or their run time plus run-queue wait (schedstat, ns) grew since the last look; 0 if it is
- * gone, a zombie, stopped, or all its threads slept through the interval. */
-static int board_progressed(KafLink *l)
+/* Add the threads of process `pid` (but not the calling thread) to *sum (run time plus run-queue
+ * wait, schedstat, ns); 1 if one is running or runnable (state R), 0 if not, -1 if it is gone. */
+static int look_at_process(int32_t pid, long self, uint64_t *sum)
 {
     char path[64], line[512];
     struct dirent *e;
-    uint64_t sum = 0;
     int running = 0, threads = 0;
     DIR *d;
-    snprintf(path, sizeof path, "/proc/%d/task", (int)l->board_pid);
+    snprintf(path, sizeof path, "/proc/%d/task", (int)pid);
     d = opendir(path);
     if (d == NULL) {
-        return 0;
+        return -1;
     }
     while ((e = readdir(d)) != NULL) {
         FILE *f;
         const char *state;
         unsigned long long run = 0, wait = 0;
-        if (e->d_name[0] < '0' || e->d_name[0] > '9') {
+        if (e->d_name[0] < '0' || e->d_name[0] > '9' || atol(e->d_name) == self) {
             continue;
         }
-        snprintf(path, sizeof path, "/proc/%d/task/%.16s/stat", (int)l->board_pid, e->d_name);
+        snprintf(path, sizeof path, "/proc/%d/task/%.16s/stat", (int)pid, e->d_name);
         f = fopen(path, "r");
         if (f == NULL) {
             continue;
         }
         state = fgets(line, sizeof line, f) ? strrchr(line, ')') : NULL;
         fclose(f);
-        if (state == NULL || state[1] != ' ') {
+        if (state == NULL || state[1] != ' ' || state[2] == 'Z') {
             continue;
         }
         threads += 1;
         if (state[2] == 'R') {
             running = 1;
         }
-        snprintf(path, sizeof path, "/proc/%d/task/%.16s/schedstat", (int)l->board_pid, e->d_name);
+        snprintf(path, sizeof path, "/proc/%d/task/%.16s/schedstat", (int)pid, e->d_name);
         f = fopen(path, "r");
         if (f != NULL) {
             if (fscanf(f, "%llu %llu", &run, &wait) == 2) {
-                sum += (uint64_t)run + (uint64_t)wait;
+                *sum += (uint64_t)run + (uint64_t)wait;
             }
             fclose(f);
         }
     }
     closedir(d);
-    if (threads == 0) {
+    return threads == 0 ? -1 : running;
+}
+
+/* Are the board's processes getting somewhere? 1 if one of their threads is running or runnable,
+ * or their run time plus run-queue wait grew since the last look; 0 if they are gone, zombies,
+ * stopped, or all their threads slept through the interval. */
+static int board_progressed(KafLink *l)
+{
+    uint64_t sum = 0;
+    int i, running = 0, alive = 0;
+    long self = (long)syscall(SYS_gettid);
+    for (i = 0; i < l->n_board_pids; ++i) {
+        int r = look_at_process(l->board_pids[i], self, &sum);
+        if (r >= 0) {
+            alive = 1;
+            running |= r;
+        }
+    }
+    if (!alive) {
         return 0;
     }
     if (sum > l->board_sched_ns) {
@@ -103,7 +129,7 @@ static int board_progressed(KafLink *l)
 static int board_busy(KafLink *l, int64_t t_first)
 {
     int64_t now;
-    if (l->board_pid == 0) {
+    if (l->n_board_pids == 0) {
         return 0;
     }
     now = now_ns();
@@ -204,7 +230,7 @@ int32_t kaf_link_request(KafLink *l, const uint8_t *payload, size_t n, uint8_t r
         int64_t deadline;
         if (attempt > 0) {
             io->retried_frames += 1;
-            if (l->board_pid != 0 && l->board_busy_until_ns == 0) {
+            if (l->n_board_pids != 0 && l->board_busy_until_ns == 0) {
                 board_progressed(l); /* the reference for the first look (off the fast path) */
                 l->board_busy_until_ns = 1;
             }

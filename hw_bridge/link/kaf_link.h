@@ -17,7 +17,7 @@
  * A board that is a process on this machine (the emulator, QEMU; kaf_link_watch_process): its
  * silence means nothing while the process is still getting somewhere, since a busy host may not
  * run it for a while. Once silence_ns has passed, the exchange goes on retrying as long as one of
- * its threads is running or waiting for a CPU, or they ran or waited since the last look
+ * its threads (other than the caller) is running or waiting for a CPU, or they ran or waited since the last look
  * (/proc/PID/task/TID/stat and schedstat), up to board_deadline_ns after the request's first
  * send; a stopped, hung or gone process still ends it after silence_ns.
  */
@@ -35,6 +35,7 @@
 #define KAF_LINK_NO_REPLY 2    /* gave up: attempts, elapsed_ns, silent_ns say how */
 #define KAF_LINK_LOST 3        /* the port failed: text says how */
 #define KAF_LINK_MAX_EVENTS 64
+#define KAF_LINK_MAX_PIDS 4     /* processes a link may watch (kaf_link_watch_process) */
 
 /* the part Python reads and writes (ctypes mirror in hw_bridge/board_link.py) */
 typedef struct KafLinkIO {
@@ -73,9 +74,10 @@ typedef struct KafLink {
     uint8_t payload[KAF_PROTO_MAX_BODY];
     uint8_t frame[KAF_PROTO_MAX_FRAME];
     uint8_t buf[4096];
-    /* kaf_link_watch_process: the board's process (0: none), how long a request may wait on it
-     * while it makes progress, what its threads had run and waited at the last look */
-    int32_t board_pid;
+    /* kaf_link_watch_process: the board's processes (n_board_pids of them), how long a request may
+     * wait on them while they make progress, what their threads had run and waited at the last look */
+    int32_t board_pids[KAF_LINK_MAX_PIDS];
+    int32_t n_board_pids;
     int64_t board_deadline_ns;
     int64_t board_busy_until_ns;
     uint64_t board_sched_ns;
@@ -85,9 +87,11 @@ uint32_t kaf_link_sizeof(void);
 uint32_t kaf_link_io_sizeof(void);
 void kaf_link_init(KafLink *l, int fd, int64_t timeout_ns, int32_t retries, int64_t silence_ns,
                    int32_t max_attempts);
-/* Wait on the progress of the board's process `pid` (0: stop watching) when it is silent, up to
- * deadline_ns per request (see the retry rules above). */
-void kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns);
+/* Wait on the progress of the board's process `pid` too when it is silent (0: watch none again),
+ * up to deadline_ns per request (see the retry rules above). The board side may be several
+ * processes (a relay and the board); the link's own process may be one of them: the calling
+ * thread does not count. Returns 0, or -1 when KAF_LINK_MAX_PIDS are watched already. */
+int32_t kaf_link_watch_process(KafLink *l, int32_t pid, int64_t deadline_ns);
 /* Forget a partial frame (after the port was reopened). */
 void kaf_link_reset_decoder(KafLink *l);
 /* Send payload[0..n) as a frame (its seq byte is payload[1]) until the reply of type reply_type
