@@ -33,6 +33,13 @@ import docblocks  # noqa: E402
 
 PHASES = {4: "calibration", 0: "approach", 1: "ramp", 2: "dwell", 3: "finished"}   # in session order
 TICK_S = 1e-3
+#: the firmware's target (issue 14; docs/hil.md, "What the 50 % target cost"): its most expensive
+#: tick takes at most half of the Due's 1 ms tick at the documented CPI (flash buffers), leaving the
+#: rest for the USB stack and the interrupts of the real board
+TICK_BUDGET_FRACTION = 0.5
+#: a short session that visits every phase (50 calibration ticks, a short approach, one ramp and
+#: dwell, finished): 362 ticks, few enough for a traced replay in a test
+ALL_PHASES = {"n_cycles": 1, "ramp_time": 0.1, "dwell_time": 0.02, "cal_time": 0.05, "rom_scale_start": 0.2}
 INPUT_COLUMNS = [f"encoder_count_{j}" for j in ("theta", "phi", "alpha", "psi")] + \
                 [f"adc_code_{j}" for j in ("theta", "phi", "alpha")]
 
@@ -47,6 +54,29 @@ def fmu_session(name: str = "paper-sim", subject: int = 2, duration_s: float | N
         res = run_session(sc, duration_s=duration_s)
     inputs = np.column_stack([res.log.column(c) for c in INPUT_COLUMNS]).astype(np.int64)
     return sc, res, controller_parameters(sc), inputs
+
+
+def all_phases_session(subject: int = 2):
+    """(controller parameters, inputs) of paper-sim with :data:`ALL_PHASES`: every phase in 362 ticks."""
+    from kafsim.orchestrator.scenario import load_scenario
+    from kafsim.orchestrator.session import controller_parameters, run_session
+    sc = load_scenario("paper-sim").with_overrides(subject=subject)
+    sc = sc.with_overrides(controller={**sc.controller, **ALL_PHASES})
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        res = run_session(sc)
+    inputs = np.column_stack([res.log.column(c) for c in INPUT_COLUMNS]).astype(np.int64)
+    return controller_parameters(sc), inputs
+
+
+def worst_tick_on_the_due(rows: list[dict], params: dict, inputs) -> list[dict]:
+    """:func:`cycle_rows` of ``rows`` (a replay's :func:`instruction_rows`) with the cycles per
+    instruction of a traced replay of the session ``params``, ``inputs``."""
+    from kafsim.hw_bridge import pil
+    frames = pil.session_frames(params, inputs)
+    trace = pil.cycle_trace(frames)
+    phases = pil.replay(frames).ticks[:, 1]
+    return cycle_rows(rows, trace, len(frames) - len(inputs) - 1, phases)
 
 
 def host_outputs(params: dict, inputs) -> np.ndarray:

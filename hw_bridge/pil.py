@@ -49,7 +49,7 @@ from kafsim.orchestrator.errors import KafsimError
 from .progress import BOOT_DEADLINE_S, STALL_S, ProcessProgress, communicate
 
 __all__ = ["ARM_CC", "QEMU", "MACHINE", "ICOUNT_SHIFT", "OPT", "CFLAGS", "PilError", "missing_tools",
-           "toolchain", "FirmwareBuild", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
+           "toolchain", "FirmwareBuild", "build_inputs", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
            "session_frames", "ReplayResult", "replay", "OUTPUT_DTYPE"]
 
 FIRMWARE_DIR = Path(__file__).resolve().parent / "firmware"
@@ -136,6 +136,14 @@ class FirmwareBuild:
         return sorted(self.dir.glob("*.su"))
 
 
+def build_inputs(program: str = "board") -> list[Path]:
+    """Every file a build of ``program`` reads: its C sources, the linker script, the headers of the
+    include directories (the content hash of :func:`build_firmware`; docs/hil.md's generated block
+    ``pil-report`` must list them all among its inputs, tests/test_pil.py checks)."""
+    return (SOURCES + [QEMU_DIR / PROGRAMS[program]] + [LDSCRIPT] + sorted(CORE_DIR.glob("*.h"))
+            + sorted(QEMU_DIR.glob("*.h")))
+
+
 def build_firmware(program: str = "board", opt: str = OPT, out_dir: Path | None = None) -> FirmwareBuild:
     """Compile and link ``program`` ("board" or "replay") for the Cortex-M3, cached by content hash."""
     _require_tools()
@@ -145,7 +153,7 @@ def build_firmware(program: str = "board", opt: str = OPT, out_dir: Path | None 
     flags = [*CFLAGS, opt, f"-I{CORE_DIR}", f"-I{QEMU_DIR}"]
     ldflags = ["-nostartfiles", "--specs=nano.specs", f"-T{LDSCRIPT}", "-Wl,--gc-sections", *WRAP]
     h = hashlib.sha256(" ".join([*flags, *ldflags, toolchain()["cc"]]).encode())
-    for p in sources + [LDSCRIPT] + sorted(CORE_DIR.glob("*.h")) + sorted(QEMU_DIR.glob("*.h")):
+    for p in build_inputs(program):
         h.update(p.name.encode() + b"\0" + p.read_bytes())
     out = Path(out_dir or CACHE_DIR / "pil") / f"{program}{opt}-{h.hexdigest()[:16]}"
     build = FirmwareBuild(program, out / "kaf_pil.elf", out / "kaf_pil.map", out, opt)

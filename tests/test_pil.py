@@ -4,7 +4,8 @@
   outputs bit for bit, every field of every tick (the core's results do not depend on libm);
 - a closed-loop session through the pty (``--controller qemu``) equals the FMU session;
 - the faster division of m3/kaf_ddiv.c is IEEE division, bit for bit;
-- the firmware fits the Due; docs/hil.md's size and instruction table is what this build gives;
+- the firmware fits the Due, and its most expensive tick takes at most half the Due's 1 ms tick (this
+  build, in QEMU); docs/hil.md's size and timing table is generated from every source of the build;
 - ``kafsim device emulate --target qemu`` serves the board and stops on SIGTERM.
 
 Skipped, with the reason, where the Debian packages gcc-arm-none-eabi, libnewlib-arm-none-eabi or
@@ -20,6 +21,7 @@ import signal
 import subprocess
 import sys
 import warnings
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -145,7 +147,7 @@ int main(void) {
     assert proc.returncode == 0 and proc.stdout.strip() == "0", proc.stdout
 
 
-def test_firmware_fits_the_due_and_the_doc_table_is_this_build(paper_sim):
+def test_firmware_fits_the_due(paper_sim):
     *_, rep = paper_sim
     build = pil.build_firmware("board")
     mem = pil.memory_report(build)
@@ -153,14 +155,43 @@ def test_firmware_fits_the_due_and_the_doc_table_is_this_build(paper_sim):
     assert sum(f for f, _ in mem.by_component.values()) == pytest.approx(mem.flash, abs=256)
     assert "controller core (core/kaf_ctrl.c)" in mem.by_component
     assert 0 < rep.stack_bytes < mem.stack_reserved           # the stack paint saw the session's stack
-    # the instruction table of docs/hil.md is what this toolchain gives (deterministic: -icount)
+
+
+def test_the_worst_tick_of_this_build_takes_at_most_half_the_dues_tick(paper_sim):
+    """What docs/hil.md's timing table is for: the most expensive tick of the whole paper-sim session,
+    on the firmware built from these sources and run in QEMU (instructions exact, -icount), times the
+    highest cycles per instruction of its phase in a traced replay (a short session through every
+    phase: pil_report.ALL_PHASES), within TICK_BUDGET_FRACTION of the Due's 1 ms tick. Exact counts
+    are the generated block's business (next test), not this one's: a refactor that keeps the
+    firmware within its budget passes."""
+    *_, rep = paper_sim
     rows = pil_report.instruction_rows(rep)
-    doc = (REPO / "docs" / "hil.md").read_text()
-    tools = pil.toolchain()
-    if tools["cc"] not in doc:
-        pytest.skip(f"docs/hil.md was generated with another toolchain than {tools['cc']}")
-    assert pil_report.instruction_table(rows) in doc, "run `make pil-report`"
-    assert f"| flash (code, constants, vectors, initial data) | {mem.flash:,} |" in doc, "run `make pil-report`"
+    assert [r["name"] for r in rows] == list(pil_report.PHASES.values())    # every phase was run
+    crow = pil_report.worst_tick_on_the_due(rows, *pil_report.all_phases_session())
+    budget_us = pil_report.TICK_BUDGET_FRACTION * pil_report.TICK_S * 1e6
+    worst = max(crow, key=lambda r: r["board_us"])
+    print(f"\nworst tick: {worst['name']} tick {worst['worst_tick']}, {worst['board_max']:,.0f} instructions x CPI "
+          f"{worst['cpi_buffered']:.2f} = {worst['board_us']:.0f} us of {budget_us:.0f} us")
+    for r in crow:
+        assert 1.0 < r["cpi_buffered"] <= r["cpi_worst"] < 5.0, r   # a trace of this phase was timed
+        assert r["board_us"] <= budget_us, (r["name"], r["worst_tick"], r["board_max"], r["cpi_buffered"])
+
+
+def test_the_doc_table_is_generated_from_a_build_of_these_sources():
+    """docs/hil.md's size and timing block is generated (``make pil-report``): its header records the
+    hash of its inputs, and the freshness check (tests/test_docs_generated.py) fails when they change.
+    That only means something if the inputs are every file the firmware is built from."""
+    sys.path.insert(0, str(REPO / "benchmarks"))
+    import docblocks
+    b = docblocks.block("pil-report")
+    assert b.kind == "measured" and b.command == "make pil-report"
+    covered = {p.resolve() for g in b.inputs for p in REPO.glob(g)}
+    for program in pil.PROGRAMS:
+        missing = [str(p.relative_to(REPO)) for p in pil.build_inputs(program) if p.resolve() not in covered]
+        assert not missing, f"the pil-report block's inputs miss what the {program} firmware is built from: {missing}"
+    assert (REPO / "benchmarks" / "pil_report.py").resolve() in covered and Path(pil.__file__).resolve() in covered
+    body = docblocks.read_blocks(REPO / b.doc)[b.id]
+    assert docblocks.header_fields(body)["inputs"] == docblocks.inputs_digest(b.inputs), "run `make pil-report`"
 
 
 def test_device_emulate_target_qemu_serves_the_board_and_stops_on_sigterm():
