@@ -30,7 +30,7 @@ from pathlib import Path
 from kafsim.fmus.native import CACHE_DIR, CFLAGS, NativeBuildError, _compiler
 from kafsim.orchestrator.errors import KafsimError
 
-from .progress import BOOT_DEADLINE_S, ProcessProgress
+from .progress import BOOT_DEADLINE_S, ProcessProgress, wait_exit
 
 __all__ = ["HOST_DIR", "CORE_DIR", "SOURCES", "EmulatorError", "build_emulator", "Emulator",
            "start_emulator"]
@@ -118,13 +118,12 @@ class Emulator:
             self.process.kill()
         self.process.wait()
 
-    def stop(self, timeout: float = 2.0) -> int:
-        """SIGTERM (the emulator lingers briefly, prints its summary and exits); returns its status."""
+    def stop(self, timeout: float = 60.0) -> int:
+        """SIGTERM (the emulator lingers briefly, prints its summary and exits); returns its status.
+        Waits while it makes progress (a busy host), up to ``timeout`` s, then SIGKILL."""
         if self.alive:
             self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
+            if not wait_exit(self.process, deadline_s=timeout):
                 self.process.kill()
                 self.process.wait()
         self._reader.join(1.0)

@@ -46,7 +46,7 @@ import numpy as np
 from kafsim.fmus.native import CACHE_DIR
 from kafsim.orchestrator.errors import KafsimError
 
-from .progress import BOOT_DEADLINE_S, STALL_S, ProcessProgress, communicate
+from .progress import BOOT_DEADLINE_S, STALL_S, ProcessProgress, communicate, wait_exit
 
 __all__ = ["ARM_CC", "QEMU", "MACHINE", "ICOUNT_SHIFT", "OPT", "CFLAGS", "PilError", "missing_tools",
            "toolchain", "FirmwareBuild", "build_inputs", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
@@ -272,13 +272,12 @@ class QemuBoard:
         self.process.wait()
         self._close_hold()
 
-    def stop(self, timeout: float = 5.0) -> int:
-        """SIGTERM to QEMU; returns its exit status."""
+    def stop(self, timeout: float = 60.0) -> int:
+        """SIGTERM to QEMU; returns its exit status. Waits while it makes progress (a busy host), up
+        to ``timeout`` s, then SIGKILL."""
         if self.alive:
             self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
+            if not wait_exit(self.process, deadline_s=timeout):
                 self.process.kill()
                 self.process.wait()
         self._reader.join(2.0)

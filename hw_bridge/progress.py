@@ -20,7 +20,7 @@ import os
 import subprocess
 import time
 
-__all__ = ["BOOT_DEADLINE_S", "STALL_S", "ProcessProgress", "scheduler_ns", "communicate"]
+__all__ = ["BOOT_DEADLINE_S", "STALL_S", "ProcessProgress", "scheduler_ns", "communicate", "wait_exit"]
 
 #: overall deadline of a wait on a process that keeps making progress (two busy cores)
 BOOT_DEADLINE_S = 300.0
@@ -107,3 +107,16 @@ def communicate(proc: subprocess.Popen, watch: ProcessProgress, what: str, error
                 proc.kill()
                 proc.communicate()
                 raise error(f"{what}: {why}") from None
+
+
+def wait_exit(proc: subprocess.Popen, *, deadline_s: float = 60.0, stall_s: float = 10.0) -> bool:
+    """Wait for ``proc`` to exit (after a SIGTERM, say) while it makes progress, up to ``deadline_s``;
+    True if it exited, False if it stalled or the deadline passed (the caller then kills it)."""
+    watch = ProcessProgress(proc, deadline_s=deadline_s, stall_s=stall_s)
+    while True:
+        try:
+            proc.wait(watch.left(0.2) or 0.01)
+            return True
+        except subprocess.TimeoutExpired:
+            if watch.why_not() is not None:
+                return proc.poll() is not None

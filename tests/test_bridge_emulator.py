@@ -379,20 +379,24 @@ def test_the_emulators_watchdog_zeroes_pwm_after_the_stated_silence(emu):
         pwm = [last["pwm_theta"], last["pwm_phi"], last["pwm_alpha"]]
         assert any(pwm)
         h0 = s.board_status()  # HELLO does not feed the watchdog (only SENSORS do)
-        if h0.stats.watchdog_trips == 0:  # (unless this machine stalled for 30 ms already)
+        # a host that kept this process from running for 30 ms during the 200 ticks tripped it already
+        # (each trip is counted and reported: the counts below are relative to what happened so far)
+        trips, events = h0.stats.watchdog_trips, s.watchdog_events
+        if trips == 0:
             assert h0.pwm_applied == tuple(pwm)
-        line = emu.wait_for_stderr("kaf_emulator: watchdog:", timeout=2.0)  # the PC is silent from here on
+        # the PC is silent from here on (a line of the emulator's: wait for it, however busy the host)
+        line = emu.wait_for_stderr("after tick 199: PWM zeroed", timeout=300.0)
         assert line == (f"kaf_emulator: watchdog: no SENSORS for 30 ms after tick 199: PWM zeroed "
                         f"(was {pwm[0]} {pwm[1]} {pwm[2]})")
         h = s.board_status()
-        assert h.pwm_applied == (0, 0, 0) and h.stats.watchdog_trips == 1 and h.state == P.State.RUNNING
-        assert s.watchdog_events == 0
+        assert h.pwm_applied == (0, 0, 0) and h.stats.watchdog_trips == trips + 1 and h.state == P.State.RUNNING
+        assert s.watchdog_events == events
         lockstep(s, params, 5, start_tick=200, loop=loop)  # the next ACTUATE reports it; goes on
-        assert s.watchdog_events == 1
+        assert s.watchdog_events == events + 1
         assert any("watchdog" in text for _, text in s.events)
     finally:
         s.terminate()
-    assert s.board_stats.watchdog_trips == 1
+    assert s.board_stats.watchdog_trips >= trips + 1
 
 
 def test_parameters_and_step_size_are_checked(emu):

@@ -82,17 +82,25 @@ def test_killing_the_board_mid_session_ends_the_run_cleanly(tmp_path):
                              "--record", rec, "--summary-json", out, "--quiet"], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.time() + 60
-        board = None
-        while time.time() < deadline and board is None:      # the emulator is the run's child
-            kids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "kaf_emulator"], capture_output=True,
-                                  text=True).stdout.split()
-            board = int(kids[0]) if kids else None
+        # mid-session: the emulator is the run's child, and the recording has grown by a few chunks of
+        # 50 ms (progress of the session, not a guess of how long start-up takes on this machine)
+        from kafsim.hw_bridge.progress import ProcessProgress
+        watch = ProcessProgress(proc)
+        board, size0 = None, None
+        while (why := watch.why_not()) is None:
+            if board is None:
+                kids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "kaf_emulator"], capture_output=True,
+                                      text=True).stdout.split()
+                board = int(kids[0]) if kids else None
+            elif rec.exists():
+                size = rec.stat().st_size
+                size0 = size if size0 is None else size0
+                if size > size0 + 100_000:
+                    break
             time.sleep(0.05)
-        assert board, "emulator did not start"
-        time.sleep(2.0)                                        # mid-session
+        assert why is None and board, (why, proc.stderr.read() if proc.poll() is not None else "")
         os.kill(board, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=30)
+        stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
