@@ -47,7 +47,8 @@ INPUT_COLUMNS = [f"encoder_count_{j}" for j in ("theta", "phi", "alpha", "psi")]
 def fmu_session(name: str = "paper-sim", subject: int = 2, duration_s: float | None = None):
     """(scenario, result, controller parameters, inputs n x 7) of an FMU session."""
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import controller_parameters, run_session
+    from kafsim.orchestrator.session import controller_parameters
+    from kafsim.sessions import run_session
     sc = load_scenario(name).with_overrides(subject=subject)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
@@ -59,7 +60,8 @@ def fmu_session(name: str = "paper-sim", subject: int = 2, duration_s: float | N
 def all_phases_session(subject: int = 2):
     """(controller parameters, inputs) of paper-sim with :data:`ALL_PHASES`: every phase in 362 ticks."""
     from kafsim.orchestrator.scenario import load_scenario
-    from kafsim.orchestrator.session import controller_parameters, run_session
+    from kafsim.orchestrator.session import controller_parameters
+    from kafsim.sessions import run_session
     sc = load_scenario("paper-sim").with_overrides(subject=subject)
     sc = sc.with_overrides(controller={**sc.controller, **ALL_PHASES})
     with warnings.catch_warnings():
@@ -82,7 +84,7 @@ def worst_tick_on_the_due(rows: list[dict], params: dict, inputs) -> list[dict]:
 def host_outputs(params: dict, inputs) -> np.ndarray:
     """The PC build of the core (ctypes) stepped with ``inputs``: its outputs as pil.OUTPUT_DTYPE."""
     from kafsim.hw_bridge import pil
-    from kafsim.hw_bridge.firmware.core_binding import ControllerCore
+    from kafsim.fmus.controller.core_binding import ControllerCore
     core = ControllerCore(params)
     out = np.zeros(len(inputs), dtype=pil.OUTPUT_DTYPE)
     lib, state, cin, cout = core._lib, core._state, core._in, core._out
@@ -218,7 +220,7 @@ def main(argv=None) -> int:
     print(instruction_table(rows))
 
     # closed loop through the pty
-    from kafsim.orchestrator.session import run_session
+    from kafsim.sessions import run_session
     t0 = time.perf_counter()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
