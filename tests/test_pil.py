@@ -179,13 +179,14 @@ def test_the_worst_tick_of_this_build_takes_at_most_half_the_dues_tick(paper_sim
 
 def test_the_doc_table_is_generated_from_a_build_of_these_sources():
     """docs/hil.md's size and timing block is generated (``make pil-report``): its header records the
-    hash of its inputs, and the freshness check (tests/test_docs_generated.py) fails when they change.
-    That only means something if the inputs are every file the firmware is built from."""
+    hash of its inputs (benchmarks/docblocks.py: the report, the modules it imports and the C, linker
+    scripts and headers they name), and the freshness check (tests/test_docs_generated.py) fails when
+    they change. That only means something if the inputs are every file the firmware is built from."""
     sys.path.insert(0, str(REPO / "benchmarks"))
     import docblocks
     b = docblocks.block("pil-report")
     assert b.kind == "measured" and b.command == "make pil-report"
-    covered = {p.resolve() for g in b.inputs for p in REPO.glob(g)}
+    covered = {p.resolve() for files in docblocks.input_files(b.inputs).values() for p in files}
     for program in pil.PROGRAMS:
         missing = [str(p.relative_to(REPO)) for p in pil.build_inputs(program) if p.resolve() not in covered]
         assert not missing, f"the pil-report block's inputs miss what the {program} firmware is built from: {missing}"
