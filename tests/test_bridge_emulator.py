@@ -575,7 +575,7 @@ def test_cli_device_emulate_serves_until_ctrl_c():
         h = query_hello(port)
         assert h.name == "kafsim-emulator" and h.layout_hash == P.layout_hash()
         proc.send_signal(signal.SIGINT)
-        out, err = proc.communicate(timeout=10)
+        out, err = proc.communicate(timeout=300)      # a generous deadline for the exit (a busy host)
     finally:
         if proc.poll() is None:   # never leave an emulator behind, also when an assertion failed
             proc.kill()

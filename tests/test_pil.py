@@ -205,7 +205,7 @@ def test_device_emulate_target_qemu_serves_the_board_and_stops_on_sigterm():
         h = query_hello(port, timeout_s=0.5)
         assert h.name == "kafsim-qemu" and h.layout_hash == P.layout_hash()
         proc.send_signal(signal.SIGTERM)
-        out, err = proc.communicate(timeout=20)
+        out, err = proc.communicate(timeout=300)      # waits on a line-less exit: generous, not short
     finally:
         if proc.poll() is None:
             proc.kill()

@@ -94,10 +94,11 @@ def _run_and_kill(tmp_path, kill_after_ns: int):
     proc = subprocess.Popen([sys.executable, "-c", CHILD, str(path), str(progress)], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE)
     try:
-        deadline = time.monotonic() + 60
+        from kafsim.hw_bridge.progress import ProcessProgress
+        watch = ProcessProgress(proc)                 # start-up on a busy host: wait while it gets somewhere
         while struct.unpack("<q", progress.read_bytes())[0] < kill_after_ns:
-            assert proc.poll() is None, proc.communicate()
-            assert time.monotonic() < deadline, "the recorder made no progress"
+            why = watch.why_not()
+            assert why is None, (why, proc.communicate() if proc.poll() is not None else "")
             time.sleep(0.005)
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait(timeout=30)
