@@ -164,10 +164,12 @@ def start_emulator(*, baud: int | None = None, watchdog_ms: int | None = None,
                             stderr=subprocess.PIPE, text=True, bufsize=1)
     watch = ProcessProgress(proc, deadline_s=timeout)
     line, why = "", None
-    while (why := watch.why_not()) is None:
+    while True:
         ready, _, _ = select.select([proc.stdout], [], [], watch.left())
         if ready:
             line = proc.stdout.readline().strip()
+            break
+        if (why := watch.why_not()) is not None:
             break
     if not line:
         if proc.poll() is None:

@@ -342,9 +342,11 @@ def start_qemu_board(*, echo_stderr: bool = False, timeout: float = BOOT_DEADLIN
     watch = ProcessProgress(proc, deadline_s=timeout, stall_s=stall_s)
     port, boot, seen, why = None, None, [], None
     try:
-        while boot is None and (why := watch.why_not()) is None:
+        while boot is None:
             ready, _, _ = select.select([proc.stdout], [], [], watch.left())
-            if not ready:
+            if not ready:      # (an exited QEMU's output is read to its end first: EOF below)
+                if (why := watch.why_not()) is not None:
+                    break
                 continue
             line = proc.stdout.readline()
             if not line:
@@ -352,6 +354,9 @@ def start_qemu_board(*, echo_stderr: bool = False, timeout: float = BOOT_DEADLIN
                 why = f"it exited with status {proc.returncode}"
                 break
             watch.output()
+            if watch.elapsed() >= watch.deadline_s:           # it prints, but never what a boot prints
+                why = f"not within {watch.deadline_s:g} s, although it kept printing"
+                break
             seen.append(line.rstrip())
             m = _REDIRECT.search(line)
             if m:

@@ -218,11 +218,12 @@ def test_device_emulate_target_qemu_serves_the_board_and_stops_on_sigterm():
 @pytest.mark.parametrize("script, why", [
     ("echo 'qemu-system-arm: -kernel: no such machine' >&2; exit 1", "it exited with status 1"),
     ("exec sleep 600", "it made no progress for 1 s"),
-    ("while :; do :; done", "not within 3 s, although it kept running")])
+    ("while :; do :; done", "not within 3 s, although it kept running"),
+    ("while :; do echo 'still booting'; sleep 0.01; done", "not within 3 s, although it kept")])
 def test_a_qemu_that_does_not_boot_fails_with_the_reason_and_does_not_hang(tmp_path, script, why):
     """The boot waits on QEMU's progress (issue 21: a busy machine once took more than 20 s): it
-    fails at once when QEMU exits, after ``stall_s`` when it neither prints nor runs (stopped, hung),
-    and at the overall deadline when it runs but never boots."""
+    fails at once when QEMU exits (with what it said), after ``stall_s`` when it neither prints nor
+    runs (stopped, hung), and at the overall deadline when it runs or prints but never boots."""
     fake = tmp_path / "qemu-system-arm"
     fake.write_text(f"#!/bin/sh\n{script}\n")
     fake.chmod(0o755)
