@@ -85,6 +85,7 @@ class Block:
 #: compiles, the presets it names.
 _RESULTS = "python benchmarks/results_table.py --write-docs"
 _COSIM = "python benchmarks/bench_cosim.py --write-docs"
+_IDENTIFY = "python benchmarks/bench_identify.py --write-docs"
 #: the safety Monte Carlo's figures: the driver and the presets it sweeps
 _SAFETY_INPUTS = ("benchmarks/safety_mc.py", "scenarios/safety-tolerance.toml", "scenarios/safety-faults.toml")
 BLOCKS: tuple[Block, ...] = (
@@ -106,6 +107,9 @@ BLOCKS: tuple[Block, ...] = (
           inputs=("benchmarks/crash_loss.py",)),
     Block("recording-speed", "docs/recording.md", "python benchmarks/bench_recording.py --write-doc", "measured",
           inputs=("benchmarks/bench_recording.py",)),
+    # issue 26: every size, cost and memory figure of a recorded session, in one run
+    Block("recording-size", "docs/recording.md", "python benchmarks/bench_recording_size.py --write-doc", "measured",
+          inputs=("benchmarks/bench_recording_size.py",)),
     Block("plant-integration-error", "docs/model.md", "python benchmarks/plant_integration_error.py --write-docs",
           "measured", ("benchmarks/plant_integration_error.py",)),
     Block("summary-keys", "docs/cosimulation.md", "python benchmarks/summary_keys.py", "exact",
@@ -129,6 +133,14 @@ BLOCKS: tuple[Block, ...] = (
           inputs=("benchmarks/bench_bridge.py",)),
     Block("pil-report", "docs/hil.md", "make pil-report", "measured",
           inputs=("benchmarks/pil_report.py",)),
+    # issue 27: the Due firmware linked against the Arduino SAM core: pinned, since its sizes are
+    # deterministic for one compiler and one core (the block's text names both; due_build.py holds
+    # the checked core's version), but the core lives outside the repository, so a test can render
+    # it only where the core is (tests/test_due_build.py does, in CI)
+    Block("due-build", "docs/hil.md", "make due", "pinned", inputs=("benchmarks/due_report.py",)),
+    # issue 27: the FMI 3.0 FMUs' variable tables (value references and types beside FMI 2.0's)
+    Block("fmi3-variables", "docs/fmus.md", "python -m kafsim.fmus.fmi3.docs", "exact",
+          render="kafsim.fmus.fmi3.docs:tables"),
     # issue 13: docs/safety.md (make safety-report: the Monte Carlo of scenarios/safety-*.toml)
     Block("safety-tolerances", "docs/safety.md", "make safety-report", "exact", render="safety_mc:tolerance_doc"),
     Block("safety-bounds", "docs/safety.md", "make safety-report", "exact", render="safety_mc:bounds_doc"),
@@ -139,6 +151,12 @@ BLOCKS: tuple[Block, ...] = (
     # issue 22: how closely libcosim, plain fmpy loops and fmpy.ssp agree on KafRig.ssp (deterministic, ~15 s)
     Block("ssp-agreement", "docs/fmus.md", "python benchmarks/ssp_agreement.py --write-docs", "pinned",
           ("benchmarks/ssp_agreement.py",)),
+    # issue 25: docs/identification.md (kafsim identify, kafsim tune); seeded, minutes each
+    Block("identify-recovery", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
+    Block("identify-words", "docs/identification.md", _IDENTIFY, "pinned", ("benchmarks/bench_identify.py",)),
+    Block("identify-speed", "docs/identification.md", _IDENTIFY, "measured", ("benchmarks/bench_identify.py",)),
+    Block("tune-paper-sim", "docs/identification.md", "python benchmarks/tune_paper_sim.py --write-docs", "pinned",
+          ("benchmarks/tune_paper_sim.py",)),
 )
 
 

@@ -38,6 +38,7 @@ import os
 import queue
 import struct
 import threading
+import time
 import zlib
 from pathlib import Path
 from typing import Iterable, Sequence
@@ -45,13 +46,18 @@ from typing import Iterable, Sequence
 import numpy as np
 
 __all__ = ["MAGIC", "Opcode", "RecordGroup", "McapWriter", "IndexPairs", "message_record", "encode_record",
-           "string_field", "map_field", "COMPRESSIONS"]
+           "string_field", "map_field", "COMPRESSIONS", "ZSTD_LEVEL"]
 
 #: the 8 bytes at the start and the end of every MCAP file
 MAGIC = b"\x89MCAP0\r\n"
 
-#: chunk compressions this writer offers ("" = none)
-COMPRESSIONS = ("lz4", "")
+#: chunk compressions this writer offers ("" = none); both codecs' bindings release the GIL while
+#: they compress, so the writer thread compresses while the step kernel runs
+COMPRESSIONS = ("lz4", "zstd", "")
+#: zstd level of ``compression="zstd"``: level 1, the fastest; level 3 (zstd's default) makes a
+#: session's file 0.2 % smaller for 25 % more compression CPU, level 9 0.4 % for 7x the CPU
+#: (benchmarks/bench_recording_size.py; docs/recording.md)
+ZSTD_LEVEL = 1
 
 
 class Opcode:
@@ -187,8 +193,8 @@ class McapWriter:
     ----------
     path : str or Path
         File to create (truncated if it exists).
-    compression : {"lz4", ""}
-        Chunk compression (LZ4 frame, or none).
+    compression : {"lz4", "zstd", ""}
+        Chunk compression (LZ4 frame, zstd frame at :data:`ZSTD_LEVEL`, or none).
     profile : str
         Header profile (``"ros2"`` for CDR messages with ros2msg schemas).
     library : str
@@ -197,18 +203,27 @@ class McapWriter:
         Store the CRC-32 of each chunk's uncompressed records (readers check it).
     background : bool
         Compress and write chunks on a writer thread (see the module docstring).
+    message_indexes : bool
+        Write a MessageIndex record per channel after each chunk (16 bytes a message). They are
+        optional in MCAP (a ChunkIndex with no message index offsets says that there are none);
+        readers then walk the chunk's records (docs/recording.md, "File layout").
     """
 
     def __init__(self, path: str | Path, *, compression: str = "lz4", profile: str = "ros2",
-                 library: str = "kafsim", chunk_crc: bool = True, background: bool = False):
+                 library: str = "kafsim", chunk_crc: bool = True, background: bool = False,
+                 message_indexes: bool = True):
         if compression not in COMPRESSIONS:
             raise ValueError(f"compression = {compression!r}: one of {COMPRESSIONS}")
         if compression == "lz4":
             import lz4.frame
             self._compress = lz4.frame.compress
+        elif compression == "zstd":
+            import zstandard
+            self._compress = zstandard.ZstdCompressor(level=ZSTD_LEVEL).compress
         self.path = Path(path)
         self.compression = compression
         self.chunk_crc = chunk_crc
+        self.message_indexes = bool(message_indexes)
         self._f = open(self.path, "wb")
         self._pos = 0
         self._schemas: dict[int, bytes] = {}      # id -> record bytes (for the summary)
@@ -224,6 +239,10 @@ class McapWriter:
         self.closed = False
         self._jobs: queue.Queue | None = None
         self._error: BaseException | None = None
+        #: CPU seconds of the writer thread (set when it ends, at close; 0 without a thread)
+        self.worker_cpu_s = 0.0
+        #: wall seconds the caller waited in :meth:`submit` for the job before (the writer behind)
+        self.handover_wait_s = 0.0
         if background:
             self._jobs = queue.Queue(maxsize=1)
             self._thread = threading.Thread(target=self._worker, name=f"mcap-writer {self.path.name}", daemon=True)
@@ -237,6 +256,7 @@ class McapWriter:
             job = self._jobs.get()
             try:
                 if job is None:
+                    self.worker_cpu_s = time.thread_time()
                     return
                 if self._error is None:
                     fn, args = job
@@ -252,7 +272,9 @@ class McapWriter:
         if self._jobs is None or self._on_worker():
             fn(*args)
             return
+        w0 = time.perf_counter()
         self.drain()                    # the previous job is written; raises its error, if any
+        self.handover_wait_s += time.perf_counter() - w0
         self._jobs.put((fn, args))
 
     def _on_worker(self) -> bool:
@@ -390,7 +412,7 @@ class McapWriter:
 
     def _write_records_chunk(self, records, index, flush=False) -> None:
         crc = zlib.crc32(records) if self.chunk_crc else 0
-        data = self._compress(records) if self.compression == "lz4" else records
+        data = self._compress(records) if self.compression else records
         self.copy_chunk(data, self.compression, len(records), crc, index)
         if flush:
             self._f.flush()
@@ -430,6 +452,8 @@ class McapWriter:
             idx_parts.append(body)
             idx_pos += 15 + nb
             self.message_counts[cid] = self.message_counts.get(cid, 0) + count
+        if not self.message_indexes:                    # optional in MCAP: an empty offsets map says so
+            idx_parts, idx_offsets = [], []
         idx = b"".join(idx_parts)
         self._write(idx)
         offs = b"".join(idx_offsets)
