@@ -47,8 +47,10 @@ from kafsim.hw_bridge.firmware import BOARD_INCLUDE_DIRS, BOARD_SOURCES, FIRMWAR
 from kafsim.native import CACHE_DIR
 from kafsim.errors import KafsimError
 
+from .progress import BOOT_DEADLINE_S, STALL_S, ProcessProgress, communicate, wait_exit
+
 __all__ = ["ARM_CC", "QEMU", "MACHINE", "ICOUNT_SHIFT", "OPT", "CFLAGS", "PilError", "missing_tools",
-           "toolchain", "FirmwareBuild", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
+           "toolchain", "FirmwareBuild", "build_inputs", "build_firmware", "QemuBoard", "start_qemu_board", "instructions",
            "session_frames", "ReplayResult", "replay", "OUTPUT_DTYPE"]
 
 QEMU_DIR = FIRMWARE_DIR / "qemu"
@@ -132,6 +134,13 @@ class FirmwareBuild:
         return sorted(self.dir.glob("*.su"))
 
 
+def build_inputs(program: str = "board") -> list[Path]:
+    """Every file a build of ``program`` reads: its C sources, the linker script, the headers of the
+    include directories (the content hash of :func:`build_firmware`; docs/hil.md's generated block
+    ``pil-report`` must list them all among its inputs, tests/test_pil.py checks)."""
+    return SOURCES + [QEMU_DIR / PROGRAMS[program]] + [LDSCRIPT] + board_headers() + sorted(QEMU_DIR.glob("*.h"))
+
+
 def build_firmware(program: str = "board", opt: str = OPT, out_dir: Path | None = None) -> FirmwareBuild:
     """Compile and link ``program`` ("board" or "replay") for the Cortex-M3, cached by content hash."""
     _require_tools()
@@ -141,7 +150,7 @@ def build_firmware(program: str = "board", opt: str = OPT, out_dir: Path | None 
     flags = [*CFLAGS, opt, *(f"-I{d}" for d in BOARD_INCLUDE_DIRS), f"-I{QEMU_DIR}"]
     ldflags = ["-nostartfiles", "--specs=nano.specs", f"-T{LDSCRIPT}", "-Wl,--gc-sections", *WRAP]
     h = hashlib.sha256(" ".join([*flags, *ldflags, toolchain()["cc"]]).encode())
-    for p in sources + [LDSCRIPT] + board_headers() + sorted(QEMU_DIR.glob("*.h")):
+    for p in build_inputs(program):
         h.update(p.name.encode() + b"\0" + p.read_bytes())
     out = Path(out_dir or CACHE_DIR / "pil") / f"{program}{opt}-{h.hexdigest()[:16]}"
     build = FirmwareBuild(program, out / "kaf_pil.elf", out / "kaf_pil.map", out, opt)
@@ -260,13 +269,12 @@ class QemuBoard:
         self.process.wait()
         self._close_hold()
 
-    def stop(self, timeout: float = 5.0) -> int:
-        """SIGTERM to QEMU; returns its exit status."""
+    def stop(self, timeout: float = 60.0) -> int:
+        """SIGTERM to QEMU; returns its exit status. Waits while it makes progress (a busy host), up
+        to ``timeout`` s, then SIGKILL."""
         if self.alive:
             self.process.send_signal(signal.SIGTERM)
-            try:
-                self.process.wait(timeout)
-            except subprocess.TimeoutExpired:
+            if not wait_exit(self.process, deadline_s=timeout):
                 self.process.kill()
                 self.process.wait()
         self._reader.join(2.0)
@@ -297,12 +305,13 @@ class QemuBoard:
 _REDIRECT = re.compile(r"char device redirected to (\S+) \(label serial0\)")
 
 
-def _wait_for_hello(fd: int, deadline: float, seen: list) -> None:
-    """Send HELLO until the board answers (QEMU notices a pty reader only on a 1 s timer)."""
+def _wait_for_hello(fd: int, watch, seen: list) -> None:
+    """Send HELLO until the board answers (QEMU notices a pty reader only on a 1 s timer), for as
+    long as QEMU makes progress (``watch``, :class:`~kafsim.hw_bridge.progress.ProcessProgress`)."""
     from . import protocol as P
     frame = P.encode_frame(P.Hello(0, P.layout_hash()).pack())
     dec = P.FrameDecoder()
-    while time.monotonic() < deadline:
+    while (why := watch.why_not()) is None:
         os.write(fd, frame)
         end = time.monotonic() + 0.05
         while time.monotonic() < end:
@@ -314,26 +323,39 @@ def _wait_for_hello(fd: int, deadline: float, seen: list) -> None:
                     continue
                 if any(p[0] == P.HelloReply.CODE for p in dec.feed(data)):
                     return
-    raise PilError(f"the PIL board in QEMU did not answer HELLO on its pty: {' | '.join(seen)}")
+    raise PilError(f"the PIL board in QEMU did not answer HELLO on its pty ({why}): {' | '.join(seen)}")
 
 
-def start_qemu_board(*, echo_stderr: bool = False, timeout: float = 20.0, icount_shift: int = ICOUNT_SHIFT,
-                     opt: str = OPT) -> QemuBoard:
-    """Build (if needed) and boot the PIL board; return once its pty is ready and it said hello."""
+def start_qemu_board(*, echo_stderr: bool = False, timeout: float = BOOT_DEADLINE_S, stall_s: float = STALL_S,
+                     icount_shift: int = ICOUNT_SHIFT, opt: str = OPT, qemu: str = QEMU) -> QemuBoard:
+    """Build (if needed) and boot the PIL board; return once its pty is ready and it said hello.
+
+    Waits while QEMU is alive and gets somewhere (prints, runs or waits for a CPU:
+    :mod:`kafsim.hw_bridge.progress`), up to ``timeout`` s in all; fails at once if QEMU exits, and
+    after ``stall_s`` without any progress. ``qemu``: the emulator's executable.
+    """
     build = build_firmware("board", opt)
-    cmd = [QEMU, "-M", MACHINE, "-display", "none", "-monitor", "none", "-nodefaults",
+    cmd = [qemu, "-M", MACHINE, "-display", "none", "-monitor", "none", "-nodefaults",
            "-icount", f"shift={icount_shift}", "-kernel", str(build.elf), "-serial", "pty", "-serial", "stdio"]
     proc = subprocess.Popen(cmd, stdin=subprocess.PIPE, stdout=subprocess.PIPE, stderr=subprocess.STDOUT,
                             text=True, bufsize=1, preexec_fn=_die_with_parent)
-    deadline = time.monotonic() + timeout
-    port, boot, seen = None, None, []
+    watch = ProcessProgress(proc, deadline_s=timeout, stall_s=stall_s)
+    port, boot, seen, why = None, None, [], None
     try:
-        while time.monotonic() < deadline and boot is None:
-            ready, _, _ = select.select([proc.stdout], [], [], max(0.0, deadline - time.monotonic()))
-            if not ready:
-                break
+        while boot is None:
+            ready, _, _ = select.select([proc.stdout], [], [], watch.left())
+            if not ready:      # (an exited QEMU's output is read to its end first: EOF below)
+                if (why := watch.why_not()) is not None:
+                    break
+                continue
             line = proc.stdout.readline()
             if not line:
+                proc.wait()
+                why = f"it exited with status {proc.returncode}"
+                break
+            watch.output()
+            if watch.elapsed() >= watch.deadline_s:           # it prints, but never what a boot prints
+                why = f"not within {watch.deadline_s:g} s, although it kept printing"
                 break
             seen.append(line.rstrip())
             m = _REDIRECT.search(line)
@@ -342,13 +364,13 @@ def start_qemu_board(*, echo_stderr: bool = False, timeout: float = 20.0, icount
             elif line.startswith("B "):
                 boot = line[2:].strip()
         if port is None or boot is None:
-            raise PilError(f"QEMU did not boot the PIL firmware within {timeout} s "
-                           f"(exit status {proc.poll()}): {' | '.join(seen)}")
+            raise PilError(f"QEMU did not boot the PIL firmware ({why}; {watch.elapsed():.1f} s): "
+                           f"{' | '.join(seen) or 'no output'}")
         # Hold the pty's slave end open: QEMU drops what the board sends while nobody has it open
         # and notices a new reader only once a second; raw mode before the PC's first byte.
         hold = os.open(port, os.O_RDWR | os.O_NOCTTY | os.O_NONBLOCK)
         tty.setraw(hold)
-        _wait_for_hello(hold, deadline, seen)
+        _wait_for_hello(hold, watch, seen)
     except BaseException:
         proc.kill()
         proc.wait()
@@ -424,7 +446,9 @@ class ReplayResult:
 
 def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icount_shift: int = ICOUNT_SHIFT) \
         -> ReplayResult:
-    """Feed ``frames`` (one ``kaf_board_rx`` call each) to the board on the emulated Cortex-M3."""
+    """Feed ``frames`` (one ``kaf_board_rx`` call each) to the board on the emulated Cortex-M3.
+
+    Waits while QEMU makes progress (:mod:`kafsim.hw_bridge.progress`), up to ``timeout`` s."""
     build = build_firmware("replay", opt)
     with tempfile.TemporaryDirectory(prefix="kafsim-pil-") as d:
         d = Path(d)
@@ -435,11 +459,10 @@ def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icoun
                "-icount", f"shift={icount_shift}", "-semihosting-config", "enable=on,target=native",
                "-kernel", str(build.elf), "-serial", "null", "-serial", "stdio"]
         t0 = time.perf_counter()
-        try:
-            proc = subprocess.run(cmd, cwd=d, capture_output=True, text=True, timeout=timeout,
-                                  stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
-        except subprocess.TimeoutExpired:
-            raise PilError(f"the PIL replay did not finish within {timeout} s") from None
+        proc = subprocess.Popen(cmd, cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                                stdin=subprocess.DEVNULL, preexec_fn=_die_with_parent)
+        out, err = communicate(proc, ProcessProgress(proc, deadline_s=timeout), "the PIL replay did not finish",
+                               PilError)
         wall = time.perf_counter() - t0
         summary = {}
         if (d / "replay_summary.txt").exists():
@@ -448,7 +471,7 @@ def replay(frames: list[bytes], *, opt: str = OPT, timeout: float = 600.0, icoun
                 summary[k] = int(v)
         if proc.returncode != 0 or "steps" not in summary:
             raise PilError(f"the PIL replay failed (exit status {proc.returncode}): "
-                           f"{(proc.stdout + proc.stderr).strip()[-2000:]}")
+                           f"{(out + err).strip()[-2000:]}")
         if summary["outputs_size"] != OUTPUT_DTYPE.itemsize:
             raise PilError(f"KafCtrlOutputs is {summary['outputs_size']} bytes on the Cortex-M3, "
                            f"{OUTPUT_DTYPE.itemsize} on the host")

@@ -57,11 +57,15 @@ def test_full_paper_sim_on_the_emulated_board_equals_the_fmu():
     assert link and "66513 ticks" in link[0]
 
 
-def test_session_survives_a_corrupting_link_without_stepping_a_tick_twice():
+def test_session_survives_a_corrupting_link_without_stepping_a_tick_twice(monkeypatch):
     from kafsim.hw_bridge.emulator import start_emulator
+    from kafsim.hw_bridge.serial_slave import SerialControllerSlave
     from kafsim.hw_bridge.testing import CorruptingRelay
     sc = load_scenario("paper-sim")
     with start_emulator() as emu, CorruptingRelay(emu.port, seed=3, byte_error=0.01, burst_rate=0.01) as relay:
+        # the board side runs on this machine, the relay's thread in this process and the emulator: a
+        # busy host that keeps them from running is no lost link (kaf_link_watch_process)
+        monkeypatch.setattr(SerialControllerSlave, "board_pids", (os.getpid(), emu.process.pid))
         res = _run(sc, controller=f"serial:{relay.port}", duration_s=2.0)
         assert relay.stats.corrupted["to_board"] > 0 and relay.stats.corrupted["to_pc"] > 0
     assert res.error is None, res.error
@@ -79,17 +83,25 @@ def test_killing_the_board_mid_session_ends_the_run_cleanly(tmp_path):
                              "--record", rec, "--summary-json", out, "--quiet"], cwd=REPO,
                             stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        deadline = time.time() + 60
-        board = None
-        while time.time() < deadline and board is None:      # the emulator is the run's child
-            kids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "kaf_emulator"], capture_output=True,
-                                  text=True).stdout.split()
-            board = int(kids[0]) if kids else None
+        # mid-session: the emulator is the run's child, and the recording has grown by a few chunks of
+        # 50 ms (progress of the session, not a guess of how long start-up takes on this machine)
+        from kafsim.hw_bridge.progress import ProcessProgress
+        watch = ProcessProgress(proc)
+        board, size0 = None, None
+        while (why := watch.why_not()) is None:
+            if board is None:
+                kids = subprocess.run(["pgrep", "-P", str(proc.pid), "-f", "kaf_emulator"], capture_output=True,
+                                      text=True).stdout.split()
+                board = int(kids[0]) if kids else None
+            elif rec.exists():
+                size = rec.stat().st_size
+                size0 = size if size0 is None else size0
+                if size > size0 + 100_000:
+                    break
             time.sleep(0.05)
-        assert board, "emulator did not start"
-        time.sleep(2.0)                                        # mid-session
+        assert why is None and board, (why, proc.stderr.read() if proc.poll() is not None else "")
         os.kill(board, signal.SIGKILL)
-        stdout, stderr = proc.communicate(timeout=30)
+        stdout, stderr = proc.communicate(timeout=300)
     finally:
         if proc.poll() is None:
             proc.kill()
