@@ -10,6 +10,15 @@ from pathlib import Path
 REPO = Path(__file__).resolve().parent.parent
 
 
+def as_from_a_terminal():
+    """``preexec_fn`` for a child that a test then stops with SIGINT, as Ctrl-C in a terminal would:
+    SIGINT back to its default. A test run started as a background job (``make test &``, a CI runner
+    that starts it so) inherits SIGINT ignored, and so would every child: Python keeps an ignored
+    SIGINT ignored, and the Ctrl-C of the test would never arrive."""
+    import signal
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def kafsim(*args, timeout=300, env=None, cwd=None):
     """Run ``kafsim ARGS`` and return the CompletedProcess (text mode)."""
     e = dict(os.environ)

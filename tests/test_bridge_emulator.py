@@ -26,7 +26,7 @@ from kafsim.hw_bridge.transport import LinkLost, SerialTransport
 from kafsim.errors import InputError
 from kafsim.orchestrator.slave import Slave, SlaveError
 
-from .cli_helpers import assert_clean_input_error, kafsim
+from .cli_helpers import as_from_a_terminal, assert_clean_input_error, kafsim
 
 DT = 1_000_000  # 1 ms tick, ns
 REPO_DIR = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
@@ -567,7 +567,7 @@ def test_cli_device_hello_and_ports(emu):
 
 def test_cli_device_emulate_serves_until_ctrl_c():
     proc = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "device", "emulate"],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=as_from_a_terminal,
                             cwd=os.path.dirname(os.path.dirname(__file__)))
     try:
         port = proc.stdout.readline().strip()

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli_helpers import REPO
+from tests.cli_helpers import REPO, as_from_a_terminal
 
 MAPPED = ("fmus", "orchestrator", "hw_bridge", "design", "scenarios")
 OLD_TOP_LEVEL = ("design", "fmus", "orchestrator", "hw_bridge")
@@ -165,7 +165,7 @@ def test_the_wheel_runs_from_an_empty_directory(dists, tmp_path):
         assert (work / "X" / f).is_file(), f
 
     emu = subprocess.Popen([str(kafsim), "device", "emulate"], stdout=subprocess.PIPE, stderr=subprocess.PIPE,
-                           text=True, cwd=work, env=env)
+                           text=True, cwd=work, env=env, preexec_fn=as_from_a_terminal)
     try:
         port = emu.stdout.readline().strip()
         assert port.startswith("/dev/"), emu.stderr.read() if emu.poll() is not None else port

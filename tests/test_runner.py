@@ -15,7 +15,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli_helpers import REPO, assert_clean_input_error, kafsim
+from tests.cli_helpers import REPO, as_from_a_terminal, assert_clean_input_error, kafsim
 
 pytestmark = pytest.mark.integration
 
@@ -309,7 +309,7 @@ def _start_sweep(d: Path, out: str):
     env = {**os.environ, "PYTHONUNBUFFERED": "1"}
     return subprocess.Popen([sys.executable, "-m", "kafsim.cli", "sweep", "long.toml", "--out", out,
                              "--jobs", "2"], cwd=d, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, env=env,
-                            start_new_session=True)
+                            start_new_session=True, preexec_fn=as_from_a_terminal)
 
 
 def _wait_for(proc, pattern: str, timeout: float = 120) -> str:

@@ -25,7 +25,7 @@ from pathlib import Path
 
 import pytest
 
-from tests.cli_helpers import REPO, kafsim
+from tests.cli_helpers import REPO, as_from_a_terminal, kafsim
 
 CHROMIUM = shutil.which("chromium") or shutil.which("chromium-browser")
 
@@ -126,7 +126,8 @@ def test_web_viewer_shows_the_plots_in_a_real_browser(recording, tmp_path):
     pytest.importorskip("PIL", reason="Pillow (a matplotlib dependency) reads the screenshot")
     env = dict(os.environ, BROWSER="true")          # rerun must not try to open a browser of its own
     view = subprocess.Popen([sys.executable, "-m", "kafsim.cli", "view", str(recording), "--web"],
-                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+                            cwd=REPO, env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+                            preexec_fn=as_from_a_terminal)
     try:
         url = None
         for line in view.stdout:                     # waits on kafsim's line, which follows the server's start
