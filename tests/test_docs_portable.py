@@ -23,6 +23,8 @@ DOCS = [REPO / "README.md", *sorted((REPO / "docs").rglob("*.md"))]
 EXAMPLES = sorted((REPO / "docs" / "examples").glob("*.yml"))
 
 _FENCE = re.compile(r"^```.*?^```", re.S | re.M)
+#: an inline code span (`...`, ``...``): what it holds is code, not a link (a mutant's source line, say)
+_CODE = re.compile(r"(`+)(?:(?!\1).)+?\1")
 _INLINE = re.compile(r"!?\[(?:[^\[\]]|\[[^\]]*\])*\]\(\s*<?([^)\s>]+)>?(?:\s+\"[^\"]*\")?\s*\)")
 _REFDEF = re.compile(r"^\s{0,3}\[[^\]]+\]:\s*<?(\S+?)>?(?:\s+.*)?$", re.M)
 _HTML = re.compile(r"<(?:a|img|source)\b[^>]*?\b(?:href|src)\s*=\s*[\"']([^\"']+)[\"']", re.I)
@@ -33,8 +35,9 @@ _ABS = re.compile(r"(?<![\w.-])(/(?:work|home|root|Users)/[\w./-]+)")
 
 
 def links(text: str) -> list[str]:
-    """Targets of the inline links and images, reference definitions and HTML links/images."""
-    text = _FENCE.sub("", text)
+    """Targets of the inline links and images, reference definitions and HTML links/images (not
+    inside code blocks or code spans)."""
+    text = _CODE.sub("", _FENCE.sub("", text))
     return [m.group(1) for rx in (_INLINE, _REFDEF, _HTML) for m in rx.finditer(text)]
 
 
