@@ -21,6 +21,7 @@ from pathlib import Path
 
 from kafsim.errors import InputError
 from kafsim.orchestrator.slave import SlaveError, VariableInfo
+from kafsim.orchestrator.fmu_slave import _Group as _Fmi2Group
 
 __all__ = ["Fmu3Slave", "TYPES"]
 
@@ -31,15 +32,13 @@ _CT = {"Real": ctypes.c_double, "Integer": ctypes.c_int32, "Boolean": ctypes.c_b
 _STATUS = {0: "OK", 1: "Warning", 2: "Discard", 3: "Error", 4: "Fatal"}
 
 
-class _Group:
-    """Variables of one type, with a value-reference array and a value buffer."""
+class _Group(_Fmi2Group):
+    """:class:`kafsim.orchestrator.fmu_slave._Group` with FMI 3.0's value types: a Boolean is a C
+    ``bool`` here (an ``int`` in FMI 2.0)."""
 
     def __init__(self, typ, refs, positions):
-        self.type = typ
-        self.n = len(refs)
-        self.vr = (ctypes.c_uint32 * self.n)(*refs)
+        super().__init__(typ, refs, positions)
         self.buf = (_CT[typ] * self.n)()
-        self.positions = positions          # index in the caller's value list
 
 
 class Fmu3Slave:
