@@ -21,7 +21,7 @@ from pathlib import Path
 
 from kafsim.errors import InputError
 from kafsim.orchestrator.slave import SlaveError, VariableInfo
-from kafsim.orchestrator.fmu_slave import _Group as _Fmi2Group
+from kafsim.orchestrator.fmu_slave import FmuSlave as _Fmi2Slave, _Group as _Fmi2Group
 
 __all__ = ["Fmu3Slave", "TYPES"]
 
@@ -172,22 +172,8 @@ class Fmu3Slave:
                     out[i] = buf[j]
         return out
 
-    def terminate(self) -> None:
-        try:
-            if self._fmu is not None:
-                try:
-                    self._fmu.terminate()
-                except Exception:
-                    pass
-                try:
-                    self._fmu.freeInstance()
-                except Exception:
-                    pass
-                self._fmu = None
-        finally:
-            if self._tmp:
-                shutil.rmtree(self._tmp, ignore_errors=True)
-                self._tmp = None
+    #: the same clean-up as an FMI 2.0 FMU's (terminate, free, remove the extracted files)
+    terminate = _Fmi2Slave.terminate
 
     # ------------------------------------------------------------------ helpers
     def _unknown(self, key, value, what):
