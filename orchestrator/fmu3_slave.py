@@ -15,7 +15,6 @@ It offers no :meth:`kernel_slave`, so the algorithm steps a system holding it in
 from __future__ import annotations
 
 import ctypes
-import shutil
 import tempfile
 from pathlib import Path
 
